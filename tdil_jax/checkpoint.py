@@ -1,0 +1,98 @@
+"""Orbax checkpoints of the whole train state and of policies, plus atomic JSON writes."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Optional
+
+import math
+
+import jax
+import jax.numpy as jnp
+import orbax.checkpoint as ocp
+
+
+def write_json(path: str | Path, obj: Any) -> Path:
+    """Writes JSON through a temp file and `os.replace`: never half-written."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, indent=2, sort_keys=True, default=_json_default)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _json_default(o):
+    try:
+        import numpy as np
+
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+    except ImportError:
+        pass
+    if isinstance(o, (Path,)):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def _leaf_key(i: int) -> str:
+    return f"leaf{i:05d}"
+
+
+def _payload(tree: Any) -> dict:
+    """The tree's non-empty leaves keyed by position (orbax refuses zero-size arrays, which
+    MJX data holds, e.g. `act` for models without actuator state)."""
+    leaves = jax.tree_util.tree_leaves(tree)
+    return {_leaf_key(i): l for i, l in enumerate(leaves) if math.prod(l.shape) > 0}
+
+
+class Checkpointer:
+    """Keeps the last `keep` checkpoints of a pytree under `directory`, one per step.
+
+    Orbax writes each checkpoint into a temporary folder and renames it when complete,
+    so a kill during a write leaves the previous checkpoints loadable.
+    """
+
+    def __init__(self, directory: str | Path, keep: Optional[int] = 3):
+        self.directory = Path(directory).absolute()
+        self._mngr = ocp.CheckpointManager(
+            self.directory,
+            options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
+                                                 enable_async_checkpointing=False))
+
+    def save(self, step: int, tree: Any) -> None:
+        self._mngr.save(int(step), args=ocp.args.StandardSave(_payload(tree)))
+        self._mngr.wait_until_finished()
+
+    def latest_step(self) -> Optional[int]:
+        return self._mngr.latest_step()
+
+    def all_steps(self) -> list[int]:
+        return list(self._mngr.all_steps())
+
+    def restore(self, step: Optional[int], like: Any) -> Any:
+        """Restores `step` (latest if None) into the structure, shapes and dtypes of `like`."""
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint under {self.directory}")
+        leaves, treedef = jax.tree_util.tree_flatten(like)
+        abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, _payload(like))
+        got = self._mngr.restore(int(step), args=ocp.args.StandardRestore(abstract))
+        out = [got[_leaf_key(i)] if _leaf_key(i) in got else jnp.zeros(l.shape, l.dtype)
+               for i, l in enumerate(leaves)]
+        return jax.tree_util.tree_unflatten(treedef, out)
+
+    def close(self):
+        self._mngr.close()

@@ -1,0 +1,86 @@
+"""Shared command-line plumbing: config from preset + YAML + --set, and clean error exits."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+from tdil_jax.config import Config, ConfigError, load_yaml, make_config
+
+
+class UsageError(ValueError):
+    """A bad command-line argument or path; the message says what to do."""
+
+
+def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> None:
+    p.add_argument("--env", default=default_env, help="environment (hopper, halfcheetah, ant, humanoid, walker2d, point, ...)")
+    p.add_argument("--steps", type=int, default=None, help="total environment steps (default: the preset's)")
+    p.add_argument("--seed", type=int, default=None, help="root seed")
+    p.add_argument("--num-envs", type=int, default=None, help="parallel environments")
+    p.add_argument("--config", default=None, help="YAML file of config overrides (see configs/)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override one config field, e.g. --set batch_size=512 (repeatable)")
+    p.add_argument("--out", default=None, help="run directory (default: runs/<env>-<algo>-seed<seed>)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+
+
+def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
+    overrides: dict[str, Any] = {}
+    if args.config:
+        overrides.update(load_yaml(args.config))
+    for item in args.set:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE, e.g. --set batch_size=512")
+        k, v = item.split("=", 1)
+        overrides[k.strip()] = v.strip()
+    for k, v in (extra or {}).items():
+        if v is not None:
+            overrides[k] = v
+    for k, attr in (("total_env_steps", "steps"), ("seed", "seed"), ("num_envs", "num_envs")):
+        if getattr(args, attr, None) is not None:
+            overrides[k] = getattr(args, attr)
+    cfg = make_config(args.env, overrides)
+    if args.num_envs is not None and "updates_per_env_step" not in overrides:
+        # keep a whole number of updates per iteration when only num_envs changes
+        import dataclasses
+        g = cfg.updates_per_env_step * cfg.num_envs
+        if abs(g - round(g)) > 1e-9 or round(g) < 1:
+            cfg = dataclasses.replace(cfg, updates_per_env_step=1.0)
+    return cfg
+
+
+def check_writable(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write_test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise UsageError(f"output directory {str(out)!r} cannot be written ({e.strerror}); "
+                         f"pass --out with a writable path") from None
+
+
+def main_guard(fn: Callable[[], int | None], debug: bool) -> int:
+    """Runs `fn`, turning the product's own errors into one line on stderr and exit code 2."""
+    from tdil_jax.demos import DemoError
+    from tdil_jax.envs import UnknownEnvError
+    from tdil_jax.loop import RunDirError
+
+    try:
+        return fn() or 0
+    except (ConfigError, UnknownEnvError, DemoError, UsageError, RunDirError, FloatingPointError) as e:
+        if debug:
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+def wants_debug(argv) -> bool:
+    return "--debug" in (argv if argv is not None else sys.argv) or bool(os.environ.get("TDIL_DEBUG"))

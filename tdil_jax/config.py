@@ -1,0 +1,248 @@
+"""Run configuration: one frozen, validated dataclass shared by the CLIs and notebooks.
+
+Presets per environment live in code (`PRESETS`); YAML files in `configs/` only override
+fields. Every field is documented where it is declared. Fields marked ``static`` fix shapes
+or loop lengths (they change the compiled program); the others are plain numbers that a
+sweep may vary without recompiling.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from pathlib import Path
+from typing import Any, Mapping
+
+VARIANTS = ("tdil+bc", "tdil+irl", "tdil")
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid; the message names the field and the fix."""
+
+
+def _f(default, doc: str, static: bool = False):
+    return dataclasses.field(default=default, metadata={"doc": doc, "static": static})
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Every setting of a run. Change with `dataclasses.replace` (re-validates)."""
+
+    # --- run -------------------------------------------------------------------------
+    env: str = _f("hopper", "environment name (see tdil_jax.envs.KNOWN_ENVS)", static=True)
+    seed: int = _f(0, "root seed; every random stream of the run derives from it")
+    total_env_steps: int = _f(1_000_000, "environment steps in all, warm-up included", static=True)
+    num_envs: int = _f(1, "parallel environments stepped per iteration", static=True)
+    updates_per_env_step: float = _f(
+        1.0, "gradient updates per environment step; x num_envs must be a whole number", static=True)
+    chunk_env_steps: int = _f(
+        10_000, "environment steps per jitted chunk (one lax.scan); logging happens between chunks",
+        static=True)
+    eval_every: int = _f(10_000, "environment steps between evaluations (multiple of chunk_env_steps)",
+                         static=True)
+    eval_episodes: int = _f(10, "deterministic evaluation episodes (run in parallel)", static=True)
+    episode_length: int = _f(1000, "steps before an episode is truncated", static=True)
+    warmup_steps: int = _f(2000, "environment steps from the untrained stochastic policy before updates",
+                           static=True)
+    checkpoint_every: int = _f(100_000, "environment steps between full-state checkpoints", static=True)
+    keep_checkpoints: int = _f(3, "how many full-state checkpoints to keep", static=True)
+    # --- SAC (SPEC §6) -----------------------------------------------------------------
+    hidden_sizes: tuple[int, ...] = _f((256, 256, 256), "hidden layers of actor and critics", static=True)
+    batch_size: int = _f(256, "SAC batch size (agent and expert batches alike)", static=True)
+    buffer_size: int = _f(1_000_000, "replay buffer capacity (FIFO)", static=True)
+    gamma: float = _f(0.99, "discount")
+    actor_lr: float = _f(3e-4, "actor learning rate (Adam)")
+    critic_lr: float = _f(3e-4, "critic learning rate (Adam)")
+    alpha_lr: float = _f(3e-4, "entropy temperature learning rate (Adam)")
+    tau: float = _f(0.005, "critic Polyak rate; the reference code used 1e-4")
+    init_alpha: float = _f(1.0, "initial entropy temperature")
+    target_entropy_scale: float = _f(1.0, "target entropy = -scale * action size")
+    bootstrap_terminal: bool = _f(
+        False, "if true, bootstrap through terminations (the reference code's done=0)", static=True)
+    # --- TDIL (SPEC §1-5, §7) ------------------------------------------------------------
+    variant: str = _f("tdil+bc", "tdil+bc (beta=0, BC) | tdil+irl (beta=0.9, no BC) | tdil (no BC)",
+                      static=True)
+    demo: str = _f("", "demo file (.npz); empty: the demo shipped for `env`", static=True)
+    num_demos: int = _f(1, "expert episodes used (1-3)", static=True)
+    disc_hidden_sizes: tuple[int, ...] = _f((256, 256, 256), "transition/GAIL discriminator layers",
+                                            static=True)
+    disc_lr: float = _f(3e-4, "transition discriminator learning rate (Adam)")
+    disc_tau: float = _f(1e-4, "target discriminator Polyak rate (SPEC §2)")
+    alpha_pos: float = _f(0.99, "alpha: weight of positives; easy negatives get 1 - alpha (SPEC §1)")
+    hard_negatives: bool = _f(True, "use reversed pairs (s', s) as hard negatives", static=True)
+    beta: float = _f(-1.0, "R_agg = beta*R_IRL + (1-beta)*R_TDIL; -1 means the variant's default")
+    gail_lr: float = _f(3e-4, "GAIL discriminator learning rate (Adam)")
+    bc_weight: float = _f(-1.0, "BC loss weight; -1 means the variant's default (1 for tdil+bc, else 0)")
+    actor_filter: float = _f(10.0, "actor trains on agent states whose reward < filter x expert mean")
+    expert_critic_step: bool = _f(True, "second critic step on the expert batch (SPEC §7)", static=True)
+    reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.rewards)", static=True)
+
+    def __post_init__(self):
+        _validate(self)
+
+    # Derived values ------------------------------------------------------------------
+    @property
+    def updates_per_iteration(self) -> int:
+        return int(round(self.updates_per_env_step * self.num_envs))
+
+    @property
+    def iterations_per_chunk(self) -> int:
+        return self.chunk_env_steps // self.num_envs
+
+    @property
+    def num_chunks(self) -> int:
+        train_steps = max(self.total_env_steps - self.warmup_steps, 0)
+        return max(1, math.ceil(train_steps / self.chunk_env_steps))
+
+    @property
+    def warmup_iterations(self) -> int:
+        return math.ceil(self.warmup_steps / self.num_envs)
+
+    @property
+    def effective_beta(self) -> float:
+        if self.beta >= 0:
+            return self.beta
+        return 0.9 if self.variant == "tdil+irl" else 0.0
+
+    @property
+    def effective_bc_weight(self) -> float:
+        if self.bc_weight >= 0:
+            return self.bc_weight
+        return 1.0 if self.variant == "tdil+bc" else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def _validate(c: Config) -> None:
+    def need(cond: bool, field: str, msg: str):
+        if not cond:
+            raise ConfigError(f"config field '{field}' = {getattr(c, field)!r}: {msg}")
+
+    for name in ("total_env_steps", "num_envs", "chunk_env_steps", "eval_every", "eval_episodes",
+                 "episode_length", "batch_size", "buffer_size", "checkpoint_every", "keep_checkpoints"):
+        v = getattr(c, name)
+        need(isinstance(v, int) and not isinstance(v, bool) and v > 0, name,
+             "must be a positive integer")
+    need(isinstance(c.warmup_steps, int) and c.warmup_steps >= 0, "warmup_steps", "must be >= 0")
+    need(c.updates_per_env_step > 0, "updates_per_env_step", "must be > 0")
+    g = c.updates_per_env_step * c.num_envs
+    need(abs(g - round(g)) < 1e-9 and round(g) >= 1, "updates_per_env_step",
+         f"updates_per_env_step x num_envs = {g:g} must be a whole number >= 1")
+    need(c.chunk_env_steps % c.num_envs == 0, "chunk_env_steps",
+         f"must be a multiple of num_envs ({c.num_envs})")
+    need(c.eval_every % c.chunk_env_steps == 0, "eval_every",
+         f"must be a multiple of chunk_env_steps ({c.chunk_env_steps})")
+    need(c.batch_size <= c.buffer_size, "batch_size", "must not exceed buffer_size")
+    need(c.warmup_steps >= c.batch_size or c.warmup_steps >= c.num_envs, "warmup_steps",
+         "must be at least batch_size so the first batch samples real data")
+    need(0.0 <= c.gamma < 1.0, "gamma", "must lie in [0, 1)")
+    for name in ("actor_lr", "critic_lr", "alpha_lr", "disc_lr", "gail_lr", "init_alpha"):
+        need(getattr(c, name) > 0 and math.isfinite(getattr(c, name)), name, "must be a positive number")
+    need(0.0 < c.tau <= 1.0, "tau", "must lie in (0, 1]")
+    need(0.0 < c.disc_tau <= 1.0, "disc_tau", "must lie in (0, 1]")
+    need(0.0 < c.alpha_pos < 1.0, "alpha_pos", "alpha must lie in (0, 1), e.g. 0.99")
+    need(c.beta == -1.0 or 0.0 <= c.beta <= 1.0, "beta", "beta must lie in [0, 1] (or -1 for the variant default)")
+    need(c.bc_weight == -1.0 or c.bc_weight >= 0.0, "bc_weight", "must be >= 0 (or -1 for the variant default)")
+    need(c.variant in VARIANTS, "variant", f"unknown variant; known: {', '.join(VARIANTS)}")
+    need(1 <= c.num_demos <= 3, "num_demos", "must be 1, 2 or 3")
+    need(c.actor_filter > 0, "actor_filter", "must be > 0")
+    need(c.reward_path in ("faithful", "split", "split_bf16"), "reward_path",
+         "known: faithful, split, split_bf16")
+    for name in ("hidden_sizes", "disc_hidden_sizes"):
+        v = getattr(c, name)
+        need(isinstance(v, tuple) and len(v) >= 1 and all(isinstance(h, int) and h > 0 for h in v),
+             name, "must be a non-empty tuple of positive integers")
+    from tdil_jax.envs import KNOWN_ENVS  # local import: envs imports nothing from here
+
+    need(c.env in KNOWN_ENVS, "env", f"unknown environment; known: {', '.join(KNOWN_ENVS)}")
+
+
+# Per-environment presets (fields that differ from the dataclass defaults).
+# GPU-sized: many environments in parallel, several updates per iteration.
+_GPU = dict(num_envs=128, updates_per_env_step=0.5, batch_size=512, chunk_env_steps=25_600,
+            eval_every=51_200, warmup_steps=8192)
+PRESETS: dict[str, dict[str, Any]] = {
+    "hopper": dict(_GPU, total_env_steps=2_000_000),
+    "walker2d": dict(_GPU, total_env_steps=3_000_000),
+    "halfcheetah": dict(_GPU, total_env_steps=3_000_000),
+    "ant": dict(_GPU, total_env_steps=3_000_000),
+    "humanoid": dict(_GPU, total_env_steps=5_000_000),
+    # cheap environments for tests and demos of the code path
+    "point": dict(episode_length=50, total_env_steps=20_000, chunk_env_steps=1000, eval_every=5000,
+                  warmup_steps=500, hidden_sizes=(64, 64), disc_hidden_sizes=(64, 64),
+                  batch_size=64, buffer_size=50_000, eval_episodes=4, checkpoint_every=5000),
+}
+
+
+def field_types() -> dict[str, Any]:
+    hints = typing.get_type_hints(Config)
+    return {f.name: hints[f.name] for f in dataclasses.fields(Config)}
+
+
+def coerce(name: str, value: Any) -> Any:
+    """Converts a CLI/YAML value to the field's type, or raises ConfigError."""
+    types = field_types()
+    if name not in types:
+        raise ConfigError(f"unknown config field '{name}'; known: {', '.join(sorted(types))}")
+    t = types[name]
+    try:
+        if t is bool:
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, str) and value.lower() in ("true", "1", "yes", "false", "0", "no"):
+                return value.lower() in ("true", "1", "yes")
+            raise TypeError
+        if t is int:
+            if isinstance(value, bool):
+                raise TypeError
+            if isinstance(value, float) and not value.is_integer():
+                raise TypeError
+            return int(float(value)) if isinstance(value, str) else int(value)
+        if t is float:
+            if isinstance(value, bool):
+                raise TypeError
+            return float(value)
+        if t is str:
+            if not isinstance(value, str):
+                raise TypeError
+            return value
+        # tuple[int, ...]
+        if isinstance(value, str):
+            value = [v for v in value.replace(",", " ").split()]
+        if not isinstance(value, (list, tuple)):
+            raise TypeError
+        return tuple(int(v) for v in value)
+    except (TypeError, ValueError):
+        tname = getattr(t, "__name__", str(t))
+        raise ConfigError(f"config field '{name}': {value!r} is not a valid {tname}") from None
+
+
+def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None) -> Config:
+    """The preset for `env` with `overrides` applied (values coerced and validated)."""
+    from tdil_jax.envs import KNOWN_ENVS
+
+    if env not in KNOWN_ENVS:
+        raise ConfigError(f"unknown environment {env!r}; known: {', '.join(KNOWN_ENVS)}")
+    values: dict[str, Any] = {"env": env, **PRESETS.get(env, {})}
+    for k, v in (overrides or {}).items():
+        values[k] = coerce(k, v)
+    return Config(**values)
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Reads a YAML override file into a dict of coerced values (unknown keys refused)."""
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {str(p)!r} does not exist")
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"config file {str(p)!r} is not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {str(p)!r} must hold a mapping of field: value")
+    return {k: coerce(str(k), v) for k, v in data.items()}

@@ -1,0 +1,56 @@
+"""Environment registry: a name -> a brax `Env` with the reference settings (SPEC "Environments").
+
+MuJoCo tasks come from `brax.envs.get_environment(name, backend="mjx")`; hopper and walker2d
+train and evaluate without unhealthy termination, ant and humanoid terminate when unhealthy.
+Cheap probe environments with known answers share the registry for tests.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from tdil_jax.envs.batched import BatchedEnv, EnvState
+from tdil_jax.envs import probe
+
+MJX_ENVS: dict[str, dict[str, Any]] = {
+    "hopper": {"terminate_when_unhealthy": False},
+    "walker2d": {"terminate_when_unhealthy": False},
+    "halfcheetah": {},
+    "ant": {"terminate_when_unhealthy": True},
+    "humanoid": {"terminate_when_unhealthy": True},
+}
+PROBE_ENVS: dict[str, Callable[[], Any]] = {
+    "point": probe.PointMass,
+    "probe_const": probe.ProbeConst,
+    "probe_discount": probe.ProbeDiscount,
+    "probe_action": probe.ProbeAction,
+}
+KNOWN_ENVS: tuple[str, ...] = tuple(MJX_ENVS) + tuple(PROBE_ENVS)
+
+
+class UnknownEnvError(ValueError):
+    """Raised for an environment name that is not in the registry."""
+
+
+def env_kwargs(name: str) -> dict[str, Any]:
+    """The settings the product uses for `name` (recorded in demo metadata)."""
+    _check(name)
+    return dict(MJX_ENVS.get(name, {}))
+
+
+def make_env(name: str):
+    """Builds the environment `name` with the reference settings."""
+    _check(name)
+    if name in PROBE_ENVS:
+        return PROBE_ENVS[name]()
+    from brax import envs as brax_envs
+
+    return brax_envs.get_environment(name, backend="mjx", **MJX_ENVS[name])
+
+
+def _check(name: str) -> None:
+    if name not in KNOWN_ENVS:
+        raise UnknownEnvError(f"unknown environment {name!r}; known: {', '.join(KNOWN_ENVS)}")
+
+
+__all__ = ["BatchedEnv", "EnvState", "KNOWN_ENVS", "UnknownEnvError", "env_kwargs", "make_env"]

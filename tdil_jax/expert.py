@@ -1,0 +1,106 @@
+"""Train a SAC expert on the ground-truth reward and collect deterministic demos.
+
+    python -m tdil_jax.expert --env hopper                  # train, evaluate
+    python -m tdil_jax.expert --env hopper --collect 3      # ... and write 3 demo episodes
+    python -m tdil_jax.expert --resume runs/hopper-expert-seed0 --collect 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from tdil_jax import cli, demos, loop
+from tdil_jax.checkpoint import write_json
+from tdil_jax.envs import env_kwargs
+from tdil_jax.rollout import collect_episodes
+from tdil_jax.trainer import make_sac_trainer
+
+
+def package_versions() -> dict[str, str]:
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for name in ("jax", "jaxlib", "flax", "optax", "mujoco", "mujoco-mjx", "brax", "orbax-checkpoint"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def collect_demos(trainer, actor_params, num: int, seed: int) -> list[dict]:
+    """`num` deterministic episodes with distinct reset keys (independent of training keys)."""
+    cfg = trainer.cfg
+    root = jax.random.fold_in(jax.random.PRNGKey(seed), 0xDE30)
+    keys = [jax.random.fold_in(root, i) for i in range(num)]
+    return collect_episodes(trainer.env, trainer.sac.act_deterministic, actor_params, keys,
+                            cfg.episode_length)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tdil_jax.expert", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    cli.add_config_args(p)
+    p.add_argument("--collect", type=int, default=0, metavar="K", help="write K demo episodes at the end")
+    p.add_argument("--demo-out", default=None, help="demo path (default: <out>/demo_<env>.npz)")
+    p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    args = p.parse_args(argv)
+    return cli.main_guard(lambda: _main(args), args.debug)
+
+
+def _main(args) -> int:
+    if args.resume:
+        run_dir = Path(args.resume)
+        cfg_file = run_dir / "config.json"
+        if not cfg_file.is_file():
+            raise cli.UsageError(f"--resume {str(run_dir)!r}: no config.json there; pass a run directory "
+                                 f"made by tdil_jax.expert")
+        import json
+        saved = json.loads(cfg_file.read_text())["config"]
+        args.env = saved.pop("env")
+        if args.steps is not None:
+            saved["total_env_steps"] = args.steps
+        from tdil_jax.config import make_config
+        cfg = make_config(args.env, saved)
+        out = run_dir
+    else:
+        cfg = cli.config_from_args(args)
+        out = Path(args.out or f"runs/{cfg.env}-expert-seed{cfg.seed}")
+    if args.collect < 0:
+        raise cli.UsageError("--collect must be >= 0")
+    cli.check_writable(out)
+    trainer = make_sac_trainer(cfg)
+    print(f"expert: SAC on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs, "
+          f"{cfg.updates_per_iteration} updates/iteration -> {out}", file=sys.stderr)
+    res = loop.run(trainer, out, resume=bool(args.resume), quiet=args.quiet,
+                   run_info={"algo": "sac-expert", "env_kwargs": env_kwargs(cfg.env)})
+    last = res.history[-1] if res.history else {}
+    summary = {"env": cfg.env, "env_steps": int(res.state.env_steps), "wall_clock_s": res.wall_clock_s,
+               "final_eval_return": last.get("eval/return"),
+               "best_eval_return": max((h["eval/return"] for h in res.history), default=None),
+               "device": str(jax.devices()[0].device_kind)}
+    write_json(out / "summary.json", summary)
+    print(f"expert: final eval return {summary['final_eval_return']:.1f} after "
+          f"{summary['env_steps']:,} env steps ({res.wall_clock_s:.0f} s)", file=sys.stderr)
+    if args.collect:
+        episodes = collect_demos(trainer, res.state.sac.actor_params, args.collect, cfg.seed)
+        meta = {"env": cfg.env, "env_kwargs": env_kwargs(cfg.env), "episode_length": cfg.episode_length,
+                "expert_algo": "sac (tdil_jax.expert)", "expert_env_steps": summary["env_steps"],
+                "expert_wall_clock_s": res.wall_clock_s, "device": summary["device"],
+                "config": cfg.to_dict(), "versions": package_versions()}
+        demo_path = Path(args.demo_out or out / f"demo_{cfg.env}.npz")
+        npz, js = demos.save(demo_path, episodes, meta)
+        rets = [float(np.sum(e["reward"])) for e in episodes]
+        print(f"expert: wrote {len(episodes)} demo episodes to {npz} (returns "
+              f"{', '.join(f'{r:.1f}' for r in rets)})", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

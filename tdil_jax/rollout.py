@@ -1,0 +1,114 @@
+"""Acting in batched environments: one step with insert, the warm-up prefill, evaluation
+episodes and demo collection. Pure functions built by factories over static things."""
+
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from tdil_jax import buffer as buffer_lib
+from tdil_jax.envs import BatchedEnv
+
+
+def sim_state(inner) -> tuple[jax.Array, jax.Array]:
+    """(qpos, qvel) of a brax state: MJX data for physics envs, the tuple for probe envs."""
+    ps = inner.pipeline_state
+    if isinstance(ps, tuple):
+        return ps
+    return ps.q, ps.qd
+
+
+def env_step_insert(benv: BatchedEnv, act_fn, actor_params, env_state, buf, key):
+    """Acts with `act_fn(params, obs, key)` in every env, steps, inserts the transitions.
+
+    Returns (env_state, buffer, transition, info)."""
+    k_act, k_env = jax.random.split(key)
+    action = act_fn(actor_params, env_state.obs, k_act)
+    env_state, tr, info = benv.step(env_state, action, k_env)
+    return env_state, buffer_lib.insert(buf, tr), tr, info
+
+
+def make_prefill(benv: BatchedEnv, act_fn, iterations: int):
+    """A scan of `iterations` env steps with `act_fn` (no updates): the warm-up."""
+
+    def prefill(actor_params, env_state, buf, key):
+        def body(carry, k):
+            env_state, buf = carry
+            env_state, buf, _, info = env_step_insert(benv, act_fn, actor_params, env_state, buf, k)
+            return (env_state, buf), info
+
+        (env_state, buf), _ = jax.lax.scan(body, (env_state, buf), jax.random.split(key, iterations))
+        return env_state, buf
+
+    return prefill
+
+
+def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
+                   score_fn: Optional[Callable] = None):
+    """Deterministic evaluation: `episodes` episodes in parallel, each up to `episode_length`.
+
+    `policy_fn(actor_params, obs) -> action`. `score_fn(score_params, next_obs [E, obs]) -> [E]`
+    if given is summed along each episode (for the blind-selection relative reward).
+    Returns evaluate(actor_params, key, score_params=None) -> dict of [E] arrays.
+    """
+    reset = jax.vmap(env.reset)
+    step = jax.vmap(env.step)
+
+    def evaluate(actor_params, key, score_params=None):
+        state = reset(jax.random.split(key, episodes))
+        zeros = jnp.zeros((episodes,))
+
+        def body(carry, _):
+            state, alive, ret, score, length = carry
+            nxt = step(state, policy_fn(actor_params, state.obs))
+            ret = ret + alive * nxt.reward
+            if score_fn is not None:
+                score = score + alive * score_fn(score_params, nxt.obs)
+            length = length + alive
+            alive = alive * (1.0 - (nxt.done > 0.5))
+            return (nxt, alive, ret, score, length), None
+
+        carry = (state, jnp.ones((episodes,)), zeros, zeros, zeros)
+        (_, _, ret, score, length), _ = jax.lax.scan(body, carry, None, length=episode_length)
+        return {"return": ret, "length": length, "score": score}
+
+    return evaluate
+
+
+def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int) -> list[dict]:
+    """Runs one deterministic episode per key and returns them as demo-ready dicts.
+
+    Each episode stops at its first termination or at `episode_length` (then truncated)."""
+
+    @jax.jit
+    def run(key):
+        state = env.reset(key)
+        qpos, qvel = sim_state(state)
+
+        def body(state, _):
+            action = policy_fn(actor_params, state.obs)
+            nxt = env.step(state, action)
+            return nxt, (state.obs, action, nxt.reward, nxt.obs, nxt.done > 0.5)
+
+        _, traj = jax.lax.scan(body, state, None, length=episode_length)
+        return qpos, qvel, traj
+
+    episodes = []
+    for key in keys:
+        qpos, qvel, (obs, action, reward, next_obs, term) = jax.device_get(run(key))
+        term = np.asarray(term)
+        n = int(np.argmax(term)) + 1 if term.any() else episode_length
+        truncated = np.zeros(n, bool)
+        truncated[-1] = not term[n - 1]
+        episodes.append({
+            "obs": np.asarray(obs[:n], np.float32), "action": np.asarray(action[:n], np.float32),
+            "reward": np.asarray(reward[:n], np.float32),
+            "next_obs": np.asarray(next_obs[:n], np.float32),
+            "terminated": term[:n].astype(bool), "truncated": truncated,
+            "init_qpos": np.asarray(qpos, np.float32).reshape(-1),
+            "init_qvel": np.asarray(qvel, np.float32).reshape(-1),
+        })
+    return episodes

@@ -1,0 +1,156 @@
+"""Soft actor-critic (SPEC §6) as pure functions over one `SACState` pytree.
+
+Losses (Haarnoja et al., 2018):
+  critic  L_Q  = 1/2 sum_i E[(Q_i(s,a) - y)^2],  y = r + gamma (1 - d) (min_i Qbar_i(s',a') - alpha log pi(a'|s'))
+  actor   L_pi = E[alpha log pi(a|s) - min_i Q_i(s,a)],  a ~ pi(.|s)
+  alpha   L_a  = E[-log alpha (log pi(a|s) + H_target)],  H_target = -|A|
+Learning rates sit in the optimiser states (`optax.inject_hyperparams`) and the other
+coefficients in `hparams`, so a sweep may vmap over them without recompiling.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from tdil_jax.networks import Actor, TwinCritic, deterministic_action, sample_action
+from tdil_jax.types import Transition
+
+
+@struct.dataclass
+class SACState:
+    actor_params: Any
+    critic_params: Any
+    target_critic_params: Any
+    log_alpha: jax.Array
+    actor_opt_state: Any
+    critic_opt_state: Any
+    alpha_opt_state: Any
+
+
+def adam(lr: float) -> optax.GradientTransformation:
+    """Adam whose learning rate lives in its state (vmappable across a sweep)."""
+    return optax.inject_hyperparams(optax.adam)(learning_rate=lr)
+
+
+def grad_step(loss_fn, params, opt_state, optimizer, *args):
+    """One optimiser step on `loss_fn(params, *args) -> (loss, aux)`."""
+    (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, *args)
+    updates, opt_state = optimizer.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state, loss, aux
+
+
+def _wmean(x, w):
+    if w is None:
+        return jnp.mean(x)
+    return jnp.sum(w * x) / jnp.maximum(jnp.sum(w), 1.0)
+
+
+class SAC:
+    """Networks, optimisers and update functions of SAC for one observation/action size.
+
+    Holds only static things; every method is a pure function of explicit arguments.
+    """
+
+    def __init__(self, cfg, obs_size: int, action_size: int):
+        self.obs_size, self.action_size = obs_size, action_size
+        self.actor = Actor(tuple(cfg.hidden_sizes), action_size)
+        self.critic = TwinCritic(tuple(cfg.hidden_sizes))
+        self.actor_opt = adam(cfg.actor_lr)
+        self.critic_opt = adam(cfg.critic_lr)
+        self.alpha_opt = adam(cfg.alpha_lr)
+        self.target_entropy = -cfg.target_entropy_scale * action_size
+        self.bootstrap_terminal = cfg.bootstrap_terminal
+        self.init_alpha = cfg.init_alpha
+
+    @staticmethod
+    def hparams(cfg) -> dict[str, jax.Array]:
+        return {"gamma": jnp.float32(cfg.gamma), "tau": jnp.float32(cfg.tau)}
+
+    def init(self, key: jax.Array) -> SACState:
+        k_actor, k_critic = jax.random.split(key)
+        obs = jnp.zeros((1, self.obs_size))
+        act = jnp.zeros((1, self.action_size))
+        actor_params = self.actor.init(k_actor, obs)
+        critic_params = self.critic.init(k_critic, obs, act)
+        log_alpha = jnp.log(jnp.float32(self.init_alpha))
+        return SACState(actor_params=actor_params, critic_params=critic_params,
+                        target_critic_params=critic_params, log_alpha=log_alpha,
+                        actor_opt_state=self.actor_opt.init(actor_params),
+                        critic_opt_state=self.critic_opt.init(critic_params),
+                        alpha_opt_state=self.alpha_opt.init(log_alpha))
+
+    # Acting ---------------------------------------------------------------------------
+    def act(self, actor_params, obs, key):
+        """Stochastic action in [-1, 1]."""
+        mean, log_std = self.actor.apply(actor_params, obs)
+        return sample_action(mean, log_std, key)[0]
+
+    def act_deterministic(self, actor_params, obs):
+        mean, _ = self.actor.apply(actor_params, obs)
+        return deterministic_action(mean)
+
+    # Losses ---------------------------------------------------------------------------
+    def critic_loss(self, critic_params, sac: SACState, batch: Transition, reward, key, hp):
+        mean, log_std = self.actor.apply(sac.actor_params, batch.next_obs)
+        next_a, next_logp = sample_action(mean, log_std, key)
+        next_q = jnp.min(self.critic.apply(sac.target_critic_params, batch.next_obs, next_a), -1)
+        alpha = jnp.exp(sac.log_alpha)
+        cont = 1.0 if self.bootstrap_terminal else 1.0 - batch.terminated.astype(jnp.float32)
+        y = jax.lax.stop_gradient(reward + hp["gamma"] * cont * (next_q - alpha * next_logp))
+        q = self.critic.apply(critic_params, batch.obs, batch.action)
+        loss = 0.5 * jnp.sum(jnp.mean((q - y[:, None]) ** 2, axis=0))
+        return loss, {"q": jnp.mean(q), "target_q": jnp.mean(y)}
+
+    def actor_loss(self, actor_params, sac: SACState, obs, key, weights):
+        mean, log_std = self.actor.apply(actor_params, obs)
+        a, logp = sample_action(mean, log_std, key)
+        q = jnp.min(self.critic.apply(sac.critic_params, obs, a), -1)
+        alpha = jnp.exp(sac.log_alpha)
+        return _wmean(alpha * logp - q, weights), {"logp": _wmean(logp, weights)}
+
+    def alpha_loss(self, log_alpha, logp):
+        return -log_alpha * jax.lax.stop_gradient(logp + self.target_entropy), {}
+
+    # Update steps ---------------------------------------------------------------------
+    def critic_step(self, sac: SACState, batch: Transition, key, hp, reward=None):
+        reward = batch.reward if reward is None else reward
+        params, opt, loss, aux = grad_step(self.critic_loss, sac.critic_params, sac.critic_opt_state,
+                                           self.critic_opt, sac, batch, reward, key, hp)
+        return sac.replace(critic_params=params, critic_opt_state=opt), {"critic_loss": loss, **aux}
+
+    def actor_alpha_step(self, sac: SACState, obs, key, weights=None):
+        """Actor step, then the temperature step on the same states' log-probabilities."""
+        params, opt, loss, aux = grad_step(self.actor_loss, sac.actor_params, sac.actor_opt_state,
+                                           self.actor_opt, sac, obs, key, weights)
+        log_alpha, a_opt, a_loss, _ = grad_step(self.alpha_loss, sac.log_alpha, sac.alpha_opt_state,
+                                                self.alpha_opt, aux["logp"])
+        sac = sac.replace(actor_params=params, actor_opt_state=opt, log_alpha=log_alpha,
+                          alpha_opt_state=a_opt)
+        return sac, {"actor_loss": loss, "alpha": jnp.exp(log_alpha), "entropy": -aux["logp"]}
+
+    def bc_loss(self, actor_params, obs, action, weight):
+        mean, _ = self.actor.apply(actor_params, obs)
+        mse = jnp.mean((deterministic_action(mean) - action) ** 2)
+        return weight * mse, {"bc_mse": mse}
+
+    def bc_step(self, sac: SACState, obs, action, weight):
+        """BC on expert (s, a) with the actor's optimiser: MSE(tanh(mean(s)), a) x weight."""
+        params, opt, _, aux = grad_step(self.bc_loss, sac.actor_params, sac.actor_opt_state,
+                                        self.actor_opt, obs, action, weight)
+        return sac.replace(actor_params=params, actor_opt_state=opt), aux
+
+    def target_update(self, sac: SACState, hp) -> SACState:
+        return sac.replace(target_critic_params=optax.incremental_update(
+            sac.critic_params, sac.target_critic_params, hp["tau"]))
+
+    def update(self, sac: SACState, batch: Transition, key, hp: Mapping[str, jax.Array]):
+        """Plain SAC on ground-truth reward: critic, actor + alpha, critic target."""
+        k_critic, k_actor = jax.random.split(key)
+        sac, m1 = self.critic_step(sac, batch, k_critic, hp)
+        sac, m2 = self.actor_alpha_step(sac, batch.obs, k_actor)
+        return self.target_update(sac, hp), {**m1, **m2}
