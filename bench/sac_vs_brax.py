@@ -15,6 +15,7 @@ import argparse
 import functools
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -60,11 +61,14 @@ def run_ours(args, out: Path, record):
                                      chunk_env_steps=25_600, eval_every=51_200,
                                      checkpoint_every=10**9))
     trainer = make_sac_trainer(cfg)
-    run_dir = out / "ours_run"
+    run_dir = Path(args.run_dir) if args.run_dir else out / "ours_run"
     t0 = time.time()
     res = loop.run(trainer, run_dir, quiet=True, deadline_s=args.ours_budget_s,
                    run_info={"algo": "sac-expert", "env_kwargs": env_kwargs(cfg.env)})
     hist = res.history
+    for name in ("metrics.jsonl", "learning_curve.png"):
+        if run_dir != out and (run_dir / name).exists():
+            shutil.copy(run_dir / name, out / f"ours_{name}")
     points = [(h["env_steps"], h["time_s"]) for h in hist]
     best = max(hist, key=lambda h: h["eval/return"])
     reach = next((h for h in hist if h["eval/return"] >= 3000), None)
@@ -155,6 +159,7 @@ def main():
     p.add_argument("--brax-evals", type=int, default=11)
     p.add_argument("--collect", type=int, default=0)
     p.add_argument("--skip-brax", action="store_true")
+    p.add_argument("--run-dir", default=None, help="where our run keeps checkpoints (default: OUT/ours_run)")
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
