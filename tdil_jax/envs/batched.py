@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -46,9 +48,11 @@ class BatchedEnv:
         self._reset = jax.vmap(env.reset)
         self._step = jax.vmap(env.step)
 
-    @property
+    @functools.cached_property
     def obs_size(self) -> int:
-        return int(self.env.observation_size)
+        # brax's `observation_size` runs an eager, op-by-op reset (tens of seconds for MJX
+        # on a CPU); an abstract evaluation gives the same shape for free.
+        return int(jax.eval_shape(self.env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
 
     @property
     def action_size(self) -> int:
