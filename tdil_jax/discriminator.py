@@ -1,0 +1,62 @@
+"""How the transition discriminator is trained (paper Eq. 8-10, SPEC §1-2) and the GAIL
+discriminator (SPEC §4). How a discriminator becomes reward is in `rewards.py`.
+
+Samples for the transition discriminator D(s_i, s_j) from an agent batch of B transitions:
+  positives      (s, s')              weight alpha          (Eq. 9)
+  easy negatives (s, roll(s', 1))     weight 1 - alpha      (Eq. 10, another transition's s')
+  hard negatives (s', s)              weight 1              (Eq. 10, reversed pairs)
+Loss: mean over the 3B (2B without hard negatives) samples of weight x BCE.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+
+
+def td_pairs(obs, next_obs, hard_negatives: bool = True):
+    """The (x, y, label, kind) sample sets of one batch; kind 0 = pos, 1 = easy, 2 = hard."""
+    easy_y = jnp.roll(next_obs, 1, axis=0)  # next state of the neighbouring transition
+    xs, ys = [obs, obs], [next_obs, easy_y]
+    kinds = [0, 1]
+    if hard_negatives:
+        xs.append(next_obs)
+        ys.append(obs)
+        kinds.append(2)
+    return xs, ys, kinds
+
+
+def td_loss(logit_fn, params, obs, next_obs, alpha, hard_negatives: bool = True):
+    """Weighted BCE of the transition discriminator. `logit_fn(params, x, y) -> [B]` logits.
+
+    Returns (loss, metrics) with the accuracy (threshold 0.5) on each sample set."""
+    xs, ys, kinds = td_pairs(obs, next_obs, hard_negatives)
+    losses, metrics = [], {}
+    names = {0: "pos", 1: "easy", 2: "hard"}
+    for x, y, kind in zip(xs, ys, kinds):
+        logit = logit_fn(params, x, y)
+        if kind == 0:
+            bce, weight, correct = jax.nn.softplus(-logit), alpha, logit > 0
+        else:
+            bce, weight = jax.nn.softplus(logit), (1.0 - alpha) if kind == 1 else 1.0
+            correct = logit < 0
+        losses.append(weight * bce)
+        metrics[f"td/acc_{names[kind]}"] = jnp.mean(correct.astype(jnp.float32))
+    loss = jnp.mean(jnp.concatenate(losses))
+    metrics["td/loss"] = loss
+    return loss, metrics
+
+
+def gail_loss(logit_fn, params, expert_obs, expert_action, agent_obs, agent_action):
+    """BCE of D_gail(s, a): expert pairs labelled 1, agent pairs 0 (no gradient penalty)."""
+    le = logit_fn(params, expert_obs, expert_action)
+    la = logit_fn(params, agent_obs, agent_action)
+    loss = 0.5 * (jnp.mean(jax.nn.softplus(-le)) + jnp.mean(jax.nn.softplus(la)))
+    acc = 0.5 * (jnp.mean((le > 0).astype(jnp.float32)) + jnp.mean((la < 0).astype(jnp.float32)))
+    return loss, {"gail/loss": loss, "gail/acc": acc}
+
+
+def target_update(params, target_params, rate):
+    """D_hat <- rate * D + (1 - rate) * D_hat (SPEC §2, rate 1e-4)."""
+    return optax.incremental_update(params, target_params, rate)

@@ -1,0 +1,73 @@
+"""How discriminators become reward (paper Eq. 7 and 11, SPEC §3-5, "Cost model").
+
+R_TDIL(s') = sum_j D_hat(s', s^e_j) over the expert next states s^e_1..s^e_T: a raw sum of
+probabilities, no mean, log or clipping. R_IRL(s, a) = D_gail(s, a). The aggregate is
+R_agg = beta R_IRL + (1 - beta) R_TDIL.
+
+Reward paths for R_TDIL (the config field `reward_path`):
+  faithful    every (s', s^e_j) pair through the whole MLP, as the reference does.
+  split       the first layer is linear in concat(s', s^e): W [s'; s^e] = W_a s' + W_b s^e,
+              so each side is projected once ([B,H] and [N,H]) and broadcast-added; the
+              same function up to fp32 rounding.
+  split_bf16  split, with the hidden layers' matmuls in bf16 (fp32 accumulation and
+              sigmoid); close to the faithful path within bf16 rounding.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+REWARD_PATHS = ("faithful", "split", "split_bf16")
+
+
+def _dense_layers(params):
+    """The MLP's Dense layers of a `PairDiscriminator` param tree, in order."""
+    mlp = params["params"]["MLP_0"]
+    return [mlp[f"Dense_{i}"] for i in range(len(mlp))]
+
+
+def pair_probs_faithful(logit_fn, params, x, ys):
+    """P[b, j] = sigmoid(logit(x_b, y_j)) for every pair, the full MLP on each."""
+    def row(xb):
+        return jax.nn.sigmoid(logit_fn(params, jnp.broadcast_to(xb, ys.shape), ys))
+    return jax.vmap(row)(x)
+
+
+def pair_probs_split(params, x, ys, compute_dtype=jnp.float32):
+    """Same as `pair_probs_faithful` via the first-layer split; hidden layers in compute_dtype."""
+    layers = _dense_layers(params)
+    d = x.shape[-1]
+    w0, b0 = layers[0]["kernel"], layers[0]["bias"]
+    hx = x @ w0[:d] + b0                # [B, H]
+    hy = ys @ w0[d:]                    # [N, H]
+    h = jax.nn.relu(hx[:, None, :] + hy[None, :, :]).astype(compute_dtype)   # [B, N, H]
+    for layer in layers[1:-1]:
+        h = jnp.dot(h, layer["kernel"].astype(compute_dtype), preferred_element_type=jnp.float32)
+        h = jax.nn.relu(h + layer["bias"]).astype(compute_dtype)
+    last = layers[-1]
+    logit = jnp.dot(h, last["kernel"].astype(compute_dtype), preferred_element_type=jnp.float32)
+    return jax.nn.sigmoid(logit[..., 0] + last["bias"][0])
+
+
+def tdil_reward(logit_fn, params, next_obs, expert_next_obs, path: str = "faithful"):
+    """R_TDIL for a batch of next states [B, d] against expert next states [N, d] -> [B]."""
+    if path == "faithful":
+        probs = pair_probs_faithful(logit_fn, params, next_obs, expert_next_obs)
+    elif path == "split":
+        probs = pair_probs_split(params, next_obs, expert_next_obs)
+    elif path == "split_bf16":
+        probs = pair_probs_split(params, next_obs, expert_next_obs, jnp.bfloat16)
+    else:
+        raise ValueError(f"unknown reward path {path!r}; known: {', '.join(REWARD_PATHS)}")
+    return jnp.sum(probs, axis=-1)
+
+
+def gail_reward(logit_fn, params, obs, action):
+    """R_IRL(s, a) = D_gail(s, a), the probability itself."""
+    return jax.nn.sigmoid(logit_fn(params, obs, action))
+
+
+def aggregate(r_irl, r_tdil, beta):
+    """R_agg = beta R_IRL + (1 - beta) R_TDIL (paper Eq. 11)."""
+    return beta * r_irl + (1.0 - beta) * r_tdil

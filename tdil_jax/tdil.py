@@ -1,0 +1,208 @@
+"""TDIL: the whole per-step algorithm (SPEC §7) in one pure `train_step`, scanned per chunk.
+
+One iteration: step `num_envs` environments and insert; then G times:
+  1. transition-discriminator step on an agent batch, then D_hat <- Polyak(D, 1e-4)
+  2. GAIL discriminator step (only when beta > 0)
+  3. sample an agent batch and an expert batch; relabel both with R_agg from D_hat
+  4. actor + alpha step on agent states whose reward < filter x mean expert reward
+  5. critic step on the agent batch; 6. critic step on the expert batch (expert actions)
+  7. BC step on expert (s, a) (tdil+bc); 8. critic target update.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from tdil_jax import buffer as buffer_lib
+from tdil_jax import discriminator as disc_lib
+from tdil_jax import rewards as rewards_lib
+from tdil_jax.networks import PairDiscriminator
+from tdil_jax.rollout import env_step_insert, make_evaluator
+from tdil_jax.sac import adam, grad_step
+from tdil_jax.trainer import Trainer, TrainState, init_base, make_base, prefill_fn, reduce_chunk_metrics
+from tdil_jax.types import Transition
+
+
+@struct.dataclass
+class ExpertData:
+    obs: jax.Array          # [N, obs]
+    action: jax.Array       # [N, act]
+    next_obs: jax.Array     # [N, obs]   s^e_1..s^e_T: also the reward's reference set
+    terminated: jax.Array   # [N] bool
+
+
+@struct.dataclass
+class TDILState:
+    disc_params: Any
+    disc_target_params: Any
+    disc_opt_state: Any
+    gail_params: Any
+    gail_opt_state: Any
+    expert: ExpertData
+
+
+def expert_data(demo) -> ExpertData:
+    return ExpertData(obs=jnp.asarray(demo.obs), action=jnp.asarray(demo.action),
+                      next_obs=jnp.asarray(demo.next_obs), terminated=jnp.asarray(demo.terminated))
+
+
+def sample_expert(expert: ExpertData, key, batch_size: int) -> Transition:
+    idx = jax.random.randint(key, (batch_size,), 0, expert.obs.shape[0])
+    return Transition(obs=expert.obs[idx], action=expert.action[idx],
+                      reward=jnp.zeros((batch_size,)), next_obs=expert.next_obs[idx],
+                      terminated=expert.terminated[idx], truncated=jnp.zeros((batch_size,), bool))
+
+
+class TDIL:
+    """Static parts of TDIL (networks, optimisers, switches); methods are pure."""
+
+    def __init__(self, cfg, obs_size: int, action_size: int):
+        self.cfg = cfg
+        self.td = PairDiscriminator(tuple(cfg.disc_hidden_sizes))
+        self.gail = PairDiscriminator(tuple(cfg.disc_hidden_sizes))
+        self.td_opt = adam(cfg.disc_lr)
+        self.gail_opt = adam(cfg.gail_lr)
+        self.use_gail = cfg.effective_beta > 0
+        self.use_bc = cfg.effective_bc_weight > 0
+        self.obs_size, self.action_size = obs_size, action_size
+
+    def logit(self, params, x, y):
+        return self.td.apply(params, x, y)
+
+    def gail_logit(self, params, s, a):
+        return self.gail.apply(params, s, a)
+
+    def hparams(self) -> dict:
+        c = self.cfg
+        return {"disc_tau": jnp.float32(c.disc_tau), "alpha_pos": jnp.float32(c.alpha_pos),
+                "beta": jnp.float32(c.effective_beta), "bc_weight": jnp.float32(c.effective_bc_weight),
+                "actor_filter": jnp.float32(c.actor_filter)}
+
+    def init(self, key, expert: ExpertData) -> TDILState:
+        k_td, k_gail = jax.random.split(key)
+        obs, act = jnp.zeros((1, self.obs_size)), jnp.zeros((1, self.action_size))
+        td_params = self.td.init(k_td, obs, obs)
+        gail_params = self.gail.init(k_gail, obs, act) if self.use_gail else None
+        return TDILState(disc_params=td_params, disc_target_params=td_params,
+                         disc_opt_state=self.td_opt.init(td_params), gail_params=gail_params,
+                         gail_opt_state=self.gail_opt.init(gail_params) if self.use_gail else None,
+                         expert=expert)
+
+    def reward(self, t: TDILState, batch: Transition, hp):
+        """R_agg of a batch from D_hat (and D_gail when beta > 0)."""
+        r = rewards_lib.tdil_reward(self.logit, t.disc_target_params, batch.next_obs,
+                                    t.expert.next_obs, self.cfg.reward_path)
+        if self.use_gail:
+            r_irl = rewards_lib.gail_reward(self.gail_logit, t.gail_params, batch.obs, batch.action)
+            r = rewards_lib.aggregate(r_irl, r, hp["beta"])
+        return r
+
+    def disc_step(self, t: TDILState, agent: Transition, hp):
+        def loss(p):
+            return disc_lib.td_loss(self.logit, p, agent.obs, agent.next_obs, hp["alpha_pos"],
+                                    self.cfg.hard_negatives)
+        params, opt, _, m = grad_step(lambda p: loss(p), t.disc_params, t.disc_opt_state, self.td_opt)
+        target = disc_lib.target_update(params, t.disc_target_params, hp["disc_tau"])
+        return t.replace(disc_params=params, disc_opt_state=opt, disc_target_params=target), m
+
+    def gail_step(self, t: TDILState, agent: Transition, expert: Transition):
+        def loss(p):
+            return disc_lib.gail_loss(self.gail_logit, p, expert.obs, expert.action, agent.obs,
+                                      agent.action)
+        params, opt, _, m = grad_step(lambda p: loss(p), t.gail_params, t.gail_opt_state, self.gail_opt)
+        return t.replace(gail_params=params, gail_opt_state=opt), m
+
+    def score(self, params_and_expert, next_obs):
+        """Sum_j D(s', s^e_j) per row: the blind-selection score of SPEC §8."""
+        params, expert_next = params_and_expert
+        return jnp.sum(rewards_lib.pair_probs_split(params, next_obs, expert_next), axis=-1)
+
+
+def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
+    """The TDIL trainer for `cfg` and a loaded `Demo` (validated against the env's sizes)."""
+    env, benv, sac, prefill_scan = make_base(cfg, env)
+    tdil = TDIL(cfg, benv.obs_size, benv.action_size)
+    G, B, K = cfg.updates_per_iteration, cfg.batch_size, cfg.iterations_per_chunk
+    expert0 = expert_data(demo)
+
+    def one_update(carry, k):
+        sac_state, t, buf, hp = carry
+        k_dbatch, k_gbatch, k_abatch, k_ebatch, k_actor, k_critic, k_critic_e = jax.random.split(k, 7)
+        # 1. transition discriminator + target
+        t, m_td = tdil.disc_step(t, buffer_lib.sample(buf, k_dbatch, B), hp)
+        m = dict(m_td)
+        # 2. GAIL discriminator
+        if tdil.use_gail:
+            t, m_g = tdil.gail_step(t, buffer_lib.sample(buf, k_gbatch, B),
+                                    sample_expert(t.expert, k_gbatch, B))
+            m.update(m_g)
+        # 3. batches and rewards from D_hat
+        agent = buffer_lib.sample(buf, k_abatch, B)
+        expert = sample_expert(t.expert, k_ebatch, B)
+        r_agent = tdil.reward(t, agent, hp)
+        r_expert = tdil.reward(t, expert, hp)
+        # 4. actor + alpha on filtered agent states
+        keep = (r_agent < hp["actor_filter"] * jnp.mean(r_expert)).astype(jnp.float32)
+        sac_state, m_a = sac.actor_alpha_step(sac_state, agent.obs, k_actor, weights=keep)
+        # 5-6. critic on agent batch, then on expert batch
+        sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent)
+        if cfg.expert_critic_step:
+            sac_state, m_ce = sac.critic_step(sac_state, expert, k_critic_e, hp, reward=r_expert)
+            m["expert_critic_loss"] = m_ce["critic_loss"]
+        # 7. BC
+        if tdil.use_bc:
+            sac_state, m_bc = sac.bc_step(sac_state, expert.obs, expert.action, hp["bc_weight"])
+            m.update(m_bc)
+        # 8. critic target
+        sac_state = sac.target_update(sac_state, hp)
+        m.update(m_a, **m_c, **{"reward/agent": jnp.mean(r_agent), "reward/expert": jnp.mean(r_expert),
+                                "actor_filter_kept": jnp.mean(keep)})
+        return (sac_state, t, buf, hp), m
+
+    def train_step(state: TrainState, _):
+        key, k_env, k_update = jax.random.split(state.key, 3)
+        env_state, buf, _, info = env_step_insert(benv, sac.act, state.sac.actor_params,
+                                                  state.env_state, state.buffer, k_env)
+        (sac_state, t, _, _), ms = jax.lax.scan(
+            one_update, (state.sac, state.extra, buf, state.hparams), jax.random.split(k_update, G))
+        state = state.replace(sac=sac_state, extra=t, buffer=buf, env_state=env_state, key=key,
+                              env_steps=state.env_steps + cfg.num_envs, grad_steps=state.grad_steps + G)
+        return state, ({k: jnp.mean(v) for k, v in ms.items()}, info)
+
+    def train_chunk(state: TrainState):
+        state, (ms, infos) = jax.lax.scan(train_step, state, None, length=K)
+        return state, reduce_chunk_metrics(ms, infos)
+
+    def init(key):
+        k_base, k_tdil = jax.random.split(key)
+        return init_base(cfg, benv, sac, k_base, extra_hparams=tdil.hparams(),
+                         extra=tdil.init(k_tdil, expert0))
+
+    evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic,
+                               score_fn=tdil.score)
+
+    def evaluate(state: TrainState, key):
+        t = state.extra
+        out = evaluator(state.sac.actor_params, key, (t.disc_params, t.expert.next_obs))
+        out["expert_score"] = jnp.sum(tdil.score((t.disc_params, t.expert.next_obs), t.expert.next_obs))
+        return out
+
+    trainer = Trainer(
+        cfg=cfg, sac=sac, env=env, init=jax.jit(init),
+        prefill=jax.jit(prefill_fn(cfg, prefill_scan), donate_argnums=0),
+        train_chunk=jax.jit(train_chunk, donate_argnums=0), evaluate=jax.jit(evaluate))
+    return trainer
+
+
+def eval_metrics(state, ev) -> dict:
+    """Relative reward (paper Eq. in appendix 'Blind model selection'): agent / expert score."""
+    import numpy as np
+
+    agent = float(np.mean(ev["score"]))
+    expert = float(ev["expert_score"])
+    return {"eval/tdil_return": agent, "eval/expert_score": expert,
+            "eval/relative_reward": agent / expert if expert > 0 else float("nan")}

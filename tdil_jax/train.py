@@ -1,0 +1,101 @@
+"""Train TDIL from one expert demonstration.
+
+    python -m tdil_jax.train --env hopper                      # tdil+bc from the shipped demo
+    python -m tdil_jax.train --env hopper --variant tdil+irl   # beta = 0.9, no BC
+    python -m tdil_jax.train --env hopper --demo my_demo.npz --num-demos 2 --alpha 0.9
+
+Writes under --out: metrics.jsonl / metrics.csv / tb/, learning_curve.png, a policy
+checkpoint at each evaluation (policies/), full-state checkpoints (checkpoints/),
+config.json and summary.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from tdil_jax import cli, demos, loop
+from tdil_jax.checkpoint import write_json
+from tdil_jax.envs import BatchedEnv, make_env
+from tdil_jax.tdil import eval_metrics, make_tdil_trainer
+
+
+def load_demo(cfg):
+    """The demo named by cfg.demo (or shipped for cfg.env), checked against the env's sizes."""
+    env = make_env(cfg.env)
+    b = BatchedEnv(env, 1, cfg.episode_length)
+    demo = demos.load(cfg.demo or cfg.env, cfg.num_demos, obs_size=b.obs_size, action_size=b.action_size)
+    return env, demo
+
+
+def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None):
+    """Builds the trainer, trains, writes the summary. Returns (RunResult, summary dict)."""
+    env, demo = load_demo(cfg)
+    demo_return = float(np.mean(demo.episode_return))
+    trainer = make_tdil_trainer(cfg, demo, env)
+
+    def on_eval(state, ev):
+        m = eval_metrics(state, ev)
+        m["eval/normalized_return"] = float(np.mean(ev["return"])) / demo_return
+        return m
+
+    res = loop.run(trainer, out, quiet=quiet, resume=resume, on_eval=on_eval, reference_return=demo_return,
+                   plot_keys=("eval/return", "eval/relative_reward", "td/acc_pos", "td/acc_easy",
+                              "td/acc_hard"),
+                   run_info={"algo": cfg.variant, "demo_return": demo_return,
+                             "demo": cfg.demo or f"shipped:{cfg.env}"},
+                   deadline_s=deadline_s)
+    h = res.history
+    best = max(h, key=lambda r: r["eval/return"]) if h else {}
+    blind = max(h, key=lambda r: r.get("eval/relative_reward", -1)) if h else {}
+    summary = {"env": cfg.env, "variant": cfg.variant, "demo_return": demo_return,
+               "env_steps": int(res.state.env_steps), "wall_clock_s": res.wall_clock_s,
+               "last_return": h[-1]["eval/return"] if h else None,
+               "oracle_return": best.get("eval/return"), "oracle_env_steps": best.get("env_steps"),
+               "blind_return": blind.get("eval/return"), "blind_env_steps": blind.get("env_steps"),
+               "device": str(jax.devices()[0].device_kind)}
+    write_json(Path(out) / "summary.json", summary)
+    return res, summary
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tdil_jax.train", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    cli.add_config_args(p)
+    p.add_argument("--variant", default=None, help="tdil+bc (default) | tdil+irl | tdil")
+    p.add_argument("--demo", default=None, help="demo .npz (default: the one shipped for --env)")
+    p.add_argument("--num-demos", type=int, default=None, help="expert episodes to use (1-3)")
+    p.add_argument("--alpha", type=float, default=None, help="positive-sample weight alpha in (0, 1)")
+    p.add_argument("--beta", type=float, default=None, help="GAIL reward weight beta in [0, 1]")
+    p.add_argument("--no-hard-negatives", action="store_true", help="drop reversed-pair negatives")
+    p.add_argument("--reward-path", default=None, help="faithful | split | split_bf16")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    args = p.parse_args(argv)
+    return cli.main_guard(lambda: _main(args), args.debug)
+
+
+def _main(args) -> int:
+    extra = {"variant": args.variant, "demo": args.demo, "num_demos": args.num_demos,
+             "alpha_pos": args.alpha, "beta": args.beta, "reward_path": args.reward_path}
+    if args.no_hard_negatives:
+        extra["hard_negatives"] = False
+    cfg = cli.config_from_args(args, extra)
+    out = Path(args.out or f"runs/{cfg.env}-{cfg.variant}-seed{cfg.seed}")
+    if args.resume and not (out / "checkpoints").is_dir():
+        raise cli.UsageError(f"--resume: no checkpoints under {str(out)!r}; pass the run's --out")
+    cli.check_writable(out)
+    print(f"tdil: {cfg.variant} on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs, "
+          f"reward path {cfg.reward_path} -> {out}", file=sys.stderr)
+    res, s = run_tdil(cfg, out, quiet=args.quiet, resume=args.resume)
+    print(f"tdil: last return {s['last_return']:.1f}, oracle {s['oracle_return']:.1f}, blind "
+          f"{s['blind_return']:.1f} (demo {s['demo_return']:.1f}) after {s['env_steps']:,} env steps, "
+          f"{s['wall_clock_s']:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
