@@ -68,6 +68,11 @@ def gail_reward(logit_fn, params, obs, action):
     return jax.nn.sigmoid(logit_fn(params, obs, action))
 
 
+def actor_filter_mask(r_agent, r_expert, factor):
+    """1.0 for agent samples whose reward < factor x mean expert reward (SPEC §7), else 0.0."""
+    return (r_agent < factor * jnp.mean(r_expert)).astype(jnp.float32)
+
+
 def aggregate(r_irl, r_tdil, beta):
     """R_agg = beta R_IRL + (1 - beta) R_TDIL (paper Eq. 11)."""
     return beta * r_irl + (1.0 - beta) * r_tdil

@@ -146,7 +146,7 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         r_agent = tdil.reward(t, agent, hp)
         r_expert = tdil.reward(t, expert, hp)
         # 4. actor + alpha on filtered agent states
-        keep = (r_agent < hp["actor_filter"] * jnp.mean(r_expert)).astype(jnp.float32)
+        keep = rewards_lib.actor_filter_mask(r_agent, r_expert, hp["actor_filter"])
         sac_state, m_a = sac.actor_alpha_step(sac_state, agent.obs, k_actor, weights=keep)
         # 5-6. critic on agent batch, then on expert batch
         sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent)

@@ -32,9 +32,9 @@ def load_demo(cfg):
     return env, demo
 
 
-def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None):
+def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_demo=None):
     """Builds the trainer, trains, writes the summary. Returns (RunResult, summary dict)."""
-    env, demo = load_demo(cfg)
+    env, demo = env_and_demo or load_demo(cfg)
     demo_return = float(np.mean(demo.episode_return))
     trainer = make_tdil_trainer(cfg, demo, env)
 
@@ -87,10 +87,11 @@ def _main(args) -> int:
     out = Path(args.out or f"runs/{cfg.env}-{cfg.variant}-seed{cfg.seed}")
     if args.resume and not (out / "checkpoints").is_dir():
         raise cli.UsageError(f"--resume: no checkpoints under {str(out)!r}; pass the run's --out")
+    env_and_demo = load_demo(cfg)  # validate the demo before anything is written or compiled
     cli.check_writable(out)
     print(f"tdil: {cfg.variant} on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs, "
           f"reward path {cfg.reward_path} -> {out}", file=sys.stderr)
-    res, s = run_tdil(cfg, out, quiet=args.quiet, resume=args.resume)
+    res, s = run_tdil(cfg, out, quiet=args.quiet, resume=args.resume, env_and_demo=env_and_demo)
     print(f"tdil: last return {s['last_return']:.1f}, oracle {s['oracle_return']:.1f}, blind "
           f"{s['blind_return']:.1f} (demo {s['demo_return']:.1f}) after {s['env_steps']:,} env steps, "
           f"{s['wall_clock_s']:.0f} s", file=sys.stderr)

@@ -21,3 +21,28 @@ def tiny(env: str, **kw):
 @pytest.fixture(scope="session")
 def tiny_cfg():
     return tiny
+
+
+@pytest.fixture(scope="session")
+def point_demo_path(tmp_path_factory):
+    """A 3-episode demo of a scripted expert (move straight to the goal) on the point env."""
+    import jax
+    import jax.numpy as jnp
+
+    from tdil_jax import demos
+    from tdil_jax.envs import make_env
+    from tdil_jax.rollout import collect_episodes
+
+    env = make_env("point")
+    policy = lambda params, obs: jnp.clip((jnp.asarray([1.0, 1.0]) - obs) * 5.0, -1.0, 1.0)
+    eps = collect_episodes(env, policy, None, [jax.random.PRNGKey(i) for i in range(3)], 20)
+    npz, _ = demos.save(tmp_path_factory.mktemp("demo") / "point.npz", eps, {"env": "point"})
+    return npz
+
+
+TINY_TDIL = dict(TINY_SAC, episode_length=20, disc_hidden_sizes=(32, 32), chunk_env_steps=200,
+                 eval_every=200, checkpoint_every=200)
+
+
+def tiny_tdil(**kw):
+    return make_config("point", {**TINY_TDIL, **kw})

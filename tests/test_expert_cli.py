@@ -1,0 +1,42 @@
+"""The expert CLI end to end on the cheap env: train, resume, collect demos that load."""
+
+import json
+
+import numpy as np
+
+from tdil_jax import demos
+from tdil_jax.expert import main
+
+ARGS = ["--env", "point", "--quiet", "--set", "num_envs=4", "--set", "chunk_env_steps=200",
+        "--set", "eval_every=200", "--set", "warmup_steps=128", "--set", "episode_length=20",
+        "--set", "hidden_sizes=32,32", "--set", "batch_size=32", "--set", "checkpoint_every=200"]
+
+
+def test_expert_trains_resumes_and_collects(tmp_path):
+    out = tmp_path / "exp"
+    assert main(ARGS + ["--steps", "528", "--out", str(out)]) == 0
+    first = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
+    assert first[-1]["env_steps"] == 528
+    # resume continues from the saved state to the new total and then collects
+    assert main(["--resume", str(out), "--steps", "928", "--collect", "3", "--quiet"]) == 0
+    rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
+    assert rows[-1]["env_steps"] == 928 and rows[-1]["grad_steps"] == 800
+    d = demos.load(out / "demo_point.npz", num_demos=3, obs_size=2, action_size=2)
+    assert d.num_episodes == 3 and np.all(d.episode_length == 20)
+    meta = json.loads((out / "demo_point.json").read_text())
+    np.testing.assert_allclose(meta["episode_returns"],
+                               [d.episode(i)["reward"].sum() for i in range(3)], rtol=1e-5)
+    assert meta["env"] == "point" and "versions" in meta and meta["expert_env_steps"] == 928
+    # distinct reset keys: different initial states
+    assert len({tuple(d.episode(i)["obs"][0]) for i in range(3)}) == 3
+    # inside an episode obs[t+1] == next_obs[t], truncated only at the end
+    e = d.episode(0)
+    np.testing.assert_array_equal(e["obs"][1:], e["next_obs"][:-1])
+    assert e["truncated"][-1] and not e["truncated"][:-1].any() and not e["terminated"].any()
+
+
+def test_expert_refuses_fresh_run_over_old_checkpoints(tmp_path, capsys):
+    out = tmp_path / "exp"
+    assert main(ARGS + ["--steps", "328", "--out", str(out)]) == 0
+    assert main(ARGS + ["--steps", "328", "--out", str(out)]) == 2
+    assert "--resume" in capsys.readouterr().err
