@@ -112,3 +112,20 @@ def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int) ->
             "init_qvel": np.asarray(qvel, np.float32).reshape(-1),
         })
     return episodes
+
+
+def replay(env, qpos, qvel, actions):
+    """Re-simulates a recorded episode from its initial simulator state with its actions.
+
+    Returns (next_obs [T, obs], reward [T]) for comparison with the recorded ones."""
+    def run(qpos, qvel, actions):
+        state = env.reset(jax.random.PRNGKey(0))
+        state = state.replace(pipeline_state=env.pipeline_init(qpos, qvel))
+
+        def body(state, a):
+            nxt = env.step(state, a)
+            return nxt, (nxt.obs, nxt.reward)
+
+        return jax.lax.scan(body, state, actions)[1]
+
+    return jax.jit(run)(jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(actions))
