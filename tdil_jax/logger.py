@@ -367,7 +367,7 @@ def plot_curves(
       rows: metric rows, e.g. from :func:`read_jsonl`.
       out_png: output path; its directory is created if needed.
       x: key of the x axis.
-      ys: keys to plot.
+      ys: keys to plot; an entry may be a tuple of keys drawn in one subplot.
       title: optional figure title.
       reference: value drawn as a dashed horizontal line labelled "demo" (e.g.
         the demo return) in every subplot, or a dict y key -> value for
@@ -388,7 +388,10 @@ def plot_curves(
     groups: dict[Any, list] = {}
     for r in rows:
         groups.setdefault(r.get("seed") if seeded else None, []).append(r)
-    present = [y for y in ys if any(_curve(g, x, y)[0].size for g in groups.values())]
+    panels = [(y,) if isinstance(y, str) else tuple(y) for y in ys]
+    has = lambda y: any(_curve(g, x, y)[0].size for g in groups.values())
+    present = [tuple(y for y in panel if has(y)) for panel in panels]
+    present = [panel for panel in present if panel]
     if not present:
         have = sorted({k for r in rows for k in r})
         raise ValueError(f"no rows with {x!r} and any of {list(ys)}; keys present: {have}")
@@ -396,27 +399,31 @@ def plot_curves(
     fig = Figure(figsize=(7.0, 2.8 * len(present) + 0.6), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(present), 1, sharex=True, squeeze=False)[:, 0]
-    for ax, y in zip(axes, present):
-        curves = [(s, _curve(g, x, y)) for s, g in sorted(groups.items(), key=lambda kv: str(kv[0]))]
-        curves = [(s, c) for s, c in curves if c[0].size]
-        if seeded:
-            for i, (s, (xs, yv)) in enumerate(curves):
-                ax.plot(xs, yv, color=f"C{i % 10}", lw=1.0, alpha=0.55, marker="." if xs.size < 30 else None,
-                        label=f"seed {s}")
-            mean = _mean_curve([c for _, c in curves]) if len(curves) > 1 else None
-            if mean is not None:
-                gx, mu, sd = mean
-                ax.fill_between(gx, mu - sd, mu + sd, color="k", alpha=0.12, lw=0)
-                ax.plot(gx, mu, color="k", lw=2.0, label=f"mean ({len(curves)} seeds)")
-        else:
-            xs, yv = curves[0][1]
-            ax.plot(xs, yv, color="C0", lw=1.5, marker="." if xs.size < 30 else None, label=y)
-        ref = reference.get(y) if isinstance(reference, Mapping) else reference
-        if ref is not None:
-            ax.axhline(float(ref), color="tab:red", ls="--", lw=1.2, label="demo")
-            ax.update_datalim([(ax.dataLim.x0, float(ref))])  # keep the line inside the y margins
-            ax.autoscale_view()
-        ax.set_ylabel(y)
+    for ax, panel in zip(axes, present):
+        for j, y in enumerate(panel):
+            curves = [(s, _curve(g, x, y)) for s, g in sorted(groups.items(), key=lambda kv: str(kv[0]))]
+            curves = [(s, c) for s, c in curves if c[0].size]
+            if seeded:
+                if len(panel) == 1:
+                    for i, (s, (xs, yv)) in enumerate(curves):
+                        ax.plot(xs, yv, color=f"C{i % 10}", lw=1.0, alpha=0.55,
+                                marker="." if xs.size < 30 else None, label=f"seed {s}")
+                mean = _mean_curve([c for _, c in curves]) if len(curves) > 1 else None
+                if mean is not None:
+                    gx, mu, sd = mean
+                    color = "k" if len(panel) == 1 else f"C{j % 10}"
+                    ax.fill_between(gx, mu - sd, mu + sd, color=color, alpha=0.12, lw=0)
+                    ax.plot(gx, mu, color=color, lw=2.0,
+                            label=f"{'' if len(panel) == 1 else y + ' '}mean ({len(curves)} seeds)")
+            else:
+                xs, yv = curves[0][1]
+                ax.plot(xs, yv, color=f"C{j % 10}", lw=1.5, marker="." if xs.size < 30 else None, label=y)
+            ref = reference.get(y) if isinstance(reference, Mapping) else reference
+            if ref is not None:
+                ax.axhline(float(ref), color="tab:red", ls="--", lw=1.2, label="demo")
+                ax.update_datalim([(ax.dataLim.x0, float(ref))])  # keep the line inside the y margins
+                ax.autoscale_view()
+        ax.set_ylabel(panel[0] if len(panel) == 1 else ", ".join(p.split("/")[-1] for p in panel))
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize="small")
     axes[-1].set_xlabel(x)

@@ -116,8 +116,8 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
     rows = [r for r in _read_rows(out) if "eval/return" in r]
     if rows:
         plot_curves(rows, out / "learning_curve.png", x="env_steps",
-                    ys=tuple(k for k in plot_keys if k in rows[-1]),
-                    title=f"{cfg.env}", reference=reference_return)
+                    ys=plot_keys, title=f"{cfg.env}",
+                    reference=None if reference_return is None else {"eval/return": reference_return})
     ckpt.close()
     policies.close()
     return RunResult(state=state, history=history, out_dir=out, wall_clock_s=wall, compile_s=compile_s)
