@@ -84,3 +84,30 @@ def main_guard(fn: Callable[[], int | None], debug: bool) -> int:
 
 def wants_debug(argv) -> bool:
     return "--debug" in (argv if argv is not None else sys.argv) or bool(os.environ.get("TDIL_DEBUG"))
+
+
+def resume_config(run_dir: str, steps: int | None = None, expect_algo=None):
+    """(Config, Path) of the run in `run_dir`, from its config.json; `steps` raises the total."""
+    import json
+
+    from tdil_jax.config import ConfigError, make_config
+
+    run = Path(run_dir)
+    f = run / "config.json"
+    if not f.is_file() or not (run / "checkpoints").is_dir():
+        raise UsageError(f"--resume {str(run)!r}: not a run directory (no config.json and checkpoints/); "
+                         f"pass the --out of an earlier run")
+    try:
+        saved = json.loads(f.read_text())
+        values = dict(saved["config"])
+    except (ValueError, KeyError, TypeError):
+        raise UsageError(f"--resume {str(run)!r}: config.json is unreadable; the run cannot be resumed") from None
+    if expect_algo is not None and saved.get("algo") not in expect_algo:
+        raise UsageError(f"--resume {str(run)!r}: made by {saved.get('algo')!r}, not by this command")
+    if steps is not None:
+        values["total_env_steps"] = steps
+    env = values.pop("env")
+    try:
+        return make_config(env, values), run
+    except ConfigError as e:
+        raise UsageError(f"--resume {str(run)!r}: its config no longer validates ({e})") from None

@@ -47,6 +47,8 @@ class Config:
                            static=True)
     checkpoint_every: int = _f(100_000, "environment steps between full-state checkpoints", static=True)
     keep_checkpoints: int = _f(3, "how many full-state checkpoints to keep", static=True)
+    checkpoint_buffer: bool = _f(True, "include the replay buffer in full-state checkpoints (exact "
+                                 "resume); without it a resumed run refills it with a warm-up", static=True)
     # --- SAC (SPEC §6) -----------------------------------------------------------------
     hidden_sizes: tuple[int, ...] = _f((256, 256, 256), "hidden layers of actor and critics", static=True)
     batch_size: int = _f(256, "SAC batch size (agent and expert batches alike)", static=True)

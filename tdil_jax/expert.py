@@ -16,7 +16,7 @@ import jax
 import numpy as np
 
 from tdil_jax import cli, demos, loop
-from tdil_jax.checkpoint import write_json
+from tdil_jax.checkpoint import Checkpointer, write_json
 from tdil_jax.envs import env_kwargs
 from tdil_jax.rollout import collect_episodes
 from tdil_jax.trainer import make_sac_trainer
@@ -56,19 +56,7 @@ def main(argv=None) -> int:
 
 def _main(args) -> int:
     if args.resume:
-        run_dir = Path(args.resume)
-        cfg_file = run_dir / "config.json"
-        if not cfg_file.is_file():
-            raise cli.UsageError(f"--resume {str(run_dir)!r}: no config.json there; pass a run directory "
-                                 f"made by tdil_jax.expert")
-        import json
-        saved = json.loads(cfg_file.read_text())["config"]
-        args.env = saved.pop("env")
-        if args.steps is not None:
-            saved["total_env_steps"] = args.steps
-        from tdil_jax.config import make_config
-        cfg = make_config(args.env, saved)
-        out = run_dir
+        cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=("sac-expert",))
     else:
         cfg = cli.config_from_args(args)
         out = Path(args.out or f"runs/{cfg.env}-expert-seed{cfg.seed}")
@@ -80,18 +68,21 @@ def _main(args) -> int:
           f"{cfg.updates_per_iteration} updates/iteration -> {out}", file=sys.stderr)
     res = loop.run(trainer, out, resume=bool(args.resume), quiet=args.quiet,
                    run_info={"algo": "sac-expert", "env_kwargs": env_kwargs(cfg.env)})
-    last = res.history[-1] if res.history else {}
+    sel = loop.summary_returns(res.selection)
     summary = {"env": cfg.env, "env_steps": int(res.state.env_steps), "wall_clock_s": res.wall_clock_s,
-               "final_eval_return": last.get("eval/return"),
-               "best_eval_return": max((h["eval/return"] for h in res.history), default=None),
-               "device": str(jax.devices()[0].device_kind)}
+               "final_eval_return": sel["last_return"], "best_eval_return": sel["oracle_return"],
+               "best_env_steps": sel["oracle_env_steps"], "device": str(jax.devices()[0].device_kind)}
     write_json(out / "summary.json", summary)
     print(f"expert: final eval return {summary['final_eval_return']:.1f} after "
           f"{summary['env_steps']:,} env steps ({res.wall_clock_s:.0f} s)", file=sys.stderr)
     if args.collect:
-        episodes = collect_demos(trainer, res.state.sac.actor_params, args.collect, cfg.seed)
+        # the demo comes from the best-evaluated policy of the run, not necessarily the last
+        params = Checkpointer(out / "best_oracle", keep=1).restore(
+            None, loop.selected_params(res.state))["actor"]
+        episodes = collect_demos(trainer, params, args.collect, cfg.seed)
         meta = {"env": cfg.env, "env_kwargs": env_kwargs(cfg.env), "episode_length": cfg.episode_length,
-                "expert_algo": "sac (tdil_jax.expert)", "expert_env_steps": summary["env_steps"],
+                "expert_algo": "sac (tdil_jax.expert)", "expert_env_steps": summary["best_env_steps"],
+                "expert_eval_return": summary["best_eval_return"],
                 "expert_wall_clock_s": res.wall_clock_s, "device": summary["device"],
                 "config": cfg.to_dict(), "versions": package_versions()}
         demo_path = Path(args.demo_out or out / f"demo_{cfg.env}.npz")

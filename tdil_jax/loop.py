@@ -1,6 +1,16 @@
-"""The short host loop between jitted chunks: evaluation, logging, checkpoints, progress.
+"""The short host loop between jitted chunks: evaluation, model selection, logging,
+checkpoints, progress. Nothing here runs inside jit. One chunk = `cfg.chunk_env_steps`
+environment steps.
 
-Nothing here runs inside jit. One chunk = `cfg.chunk_env_steps` environment steps.
+Run directory:
+  config.json         the config and a format version (written once, atomically)
+  checkpoints/<step>  full train state (orbax; last `keep_checkpoints`), buffer included
+                      unless `checkpoint_buffer` is off
+  policies/<step>     actor parameters at each evaluation
+  best_oracle/, best_blind/   the policy (and discriminator) with the best ground-truth
+                      return, and with the best relative reward (blind selection, SPEC §8)
+  selection.json      the running best values, so a resumed run keeps selecting correctly
+  metrics.jsonl/.csv, tb/, learning_curve.png
 """
 
 from __future__ import annotations
@@ -14,8 +24,12 @@ from typing import Callable, Optional
 import jax
 import numpy as np
 
+from tdil_jax import buffer as buffer_lib
 from tdil_jax.checkpoint import Checkpointer, write_json
 from tdil_jax.logger import MetricsLogger, Progress, plot_curves
+
+FORMAT_VERSION = 1
+BLIND_KEY = "eval/relative_reward"
 
 
 class RunDirError(ValueError):
@@ -25,10 +39,11 @@ class RunDirError(ValueError):
 @dataclasses.dataclass
 class RunResult:
     state: object
-    history: list           # one dict per evaluation
+    history: list           # one dict per evaluation (this process)
     out_dir: Path
     wall_clock_s: float
     compile_s: float
+    selection: dict         # best oracle / blind values and steps over the whole run
 
 
 def eval_key(seed: int, env_steps: int):
@@ -36,15 +51,43 @@ def eval_key(seed: int, env_steps: int):
     return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), 0x5EED), env_steps)
 
 
+def selected_params(state) -> dict:
+    """What a selected model keeps: the actor and, for TDIL, the discriminator that scored it."""
+    out = {"actor": state.sac.actor_params}
+    if state.extra is not None and hasattr(state.extra, "disc_params"):
+        out["disc"] = state.extra.disc_params
+    return out
+
+
+def _saved_state(cfg, state):
+    return state if cfg.checkpoint_buffer else state.replace(buffer=None)
+
+
+def restore_state(trainer, ckpt: Checkpointer, step=None):
+    """The full train state of checkpoint `step` (latest if None)."""
+    cfg = trainer.cfg
+    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.seed))
+    state = ckpt.restore(step, _saved_state(cfg, abstract))
+    if not cfg.checkpoint_buffer:
+        # refill an empty buffer with a warm-up from the restored policy (not an exact resume)
+        env_steps = state.env_steps
+        empty = buffer_lib.init(cfg.buffer_size, abstract.buffer.data.obs.shape[-1],
+                                abstract.buffer.data.action.shape[-1])
+        state = trainer.prefill(state.replace(buffer=empty)).replace(env_steps=env_steps)
+    return state
+
+
 def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = False,
         on_eval: Optional[Callable[[object, dict], dict]] = None,
         reference_return: Optional[float] = None, plot_keys=("eval/return",),
         run_info: Optional[dict] = None, deadline_s: Optional[float] = None) -> RunResult:
-    """Trains to `cfg.total_env_steps`, writing metrics, checkpoints and a curve under out_dir.
+    """Trains to `cfg.total_env_steps`, writing metrics, checkpoints and curves under out_dir.
 
-    `on_eval(state, eval_out) -> dict` adds algorithm-specific evaluation metrics. With
-    `deadline_s`, the run stops (evaluated and checkpointed) after the first chunk that ends
-    past that many seconds; a later `resume=True` call continues it."""
+    `on_eval(state, eval_out) -> dict` adds algorithm-specific evaluation metrics (TDIL adds
+    the relative reward used for blind selection). With `deadline_s`, the run stops
+    (evaluated and checkpointed) after the first chunk that ends past that many seconds;
+    `resume=True` continues a run from its last checkpoint, bit for bit when the buffer
+    was checkpointed."""
     cfg = trainer.cfg
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -53,22 +96,25 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
                           f"(--resume {out}) or choose another --out")
     ckpt = Checkpointer(out / "checkpoints", keep=cfg.keep_checkpoints)
     policies = Checkpointer(out / "policies", keep=None)
+    best = {k: Checkpointer(out / f"best_{k}", keep=1) for k in ("oracle", "blind")}
     t_start = time.time()
-    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.seed))
+    sel_path = out / "selection.json"
     if resume and ckpt.latest_step() is not None:
-        state = ckpt.restore(None, abstract)
-        compile_s = 0.0
+        state = restore_state(trainer, ckpt)
+        selection = json.loads(sel_path.read_text()) if sel_path.exists() else {}
     else:
-        write_json(out / "config.json", {"format_version": 1, "config": cfg.to_dict(), **(run_info or {})})
-        state = trainer.init(jax.random.PRNGKey(cfg.seed))
-        state = trainer.prefill(state)
+        write_json(out / "config.json", {"format_version": FORMAT_VERSION, "config": cfg.to_dict(),
+                                         **(run_info or {})})
+        state = trainer.prefill(trainer.init(jax.random.PRNGKey(cfg.seed)))
         jax.block_until_ready(state)
-        compile_s = 0.0
+        selection = {}
+    compile_s = 0.0
     chunk0 = _chunks_done(cfg, int(state.env_steps))
     history: list[dict] = []
     logger = MetricsLogger(out)
     total = cfg.warmup_iterations * cfg.num_envs + cfg.num_chunks * cfg.chunk_env_steps
     last_ckpt = int(state.env_steps)
+    evals_every = cfg.eval_every // cfg.chunk_env_steps
     with Progress(total, quiet=quiet) as bar:
         bar.update(int(state.env_steps))
         for c in range(chunk0, cfg.num_chunks):
@@ -83,30 +129,27 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
             bad = [k for k, v in metrics.items() if k != "train/return" and not np.isfinite(v)]
             if bad:
                 logger.write(steps, row)
+                logger.close()
                 raise FloatingPointError(
                     f"non-finite {', '.join(bad)} in chunk {c} (env step {steps}); the last good "
                     f"checkpoint under {ckpt.directory} is intact: lower the learning rates or check the demo")
-            last = c == cfg.num_chunks - 1 or (
-                deadline_s is not None and time.time() - t_start > deadline_s)
+            last = c == cfg.num_chunks - 1 or (deadline_s is not None and time.time() - t_start > deadline_s)
             postfix = {}
-            if (c + 1) % (cfg.eval_every // cfg.chunk_env_steps) == 0 or last or c == chunk0:
-                ev = jax.device_get(trainer.evaluate(state, eval_key(cfg.seed, steps)))
-                row["eval/return"] = float(np.mean(ev["return"]))
-                row["eval/return_std"] = float(np.std(ev["return"]))
-                row["eval/length"] = float(np.mean(ev["length"]))
-                if on_eval is not None:
-                    row.update(on_eval(state, ev))
+            if (c + 1) % evals_every == 0 or last or c == chunk0:
+                row.update(_evaluate(trainer, state, steps, on_eval))
                 history.append(dict(row))
                 policies.save(steps, state.sac.actor_params)
+                _select(selection, row, state, best)
+                write_json(sel_path, selection)
                 postfix["ret"] = row["eval/return"]
-                if "eval/relative_reward" in row:
-                    postfix["rel"] = row["eval/relative_reward"]
+                if BLIND_KEY in row:
+                    postfix["rel"] = row[BLIND_KEY]
             for k_short, k in (("pos", "td/acc_pos"), ("easy", "td/acc_easy"), ("hard", "td/acc_hard")):
                 if k in row:
                     postfix[k_short] = row[k]
             logger.write(steps, row)
             if steps - last_ckpt >= cfg.checkpoint_every or last:
-                ckpt.save(steps, state)
+                ckpt.save(steps, _saved_state(cfg, state))
                 last_ckpt = steps
             bar.update(steps, **postfix)
             if last:
@@ -115,12 +158,46 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
     wall = time.time() - t_start
     rows = [r for r in _read_rows(out) if "eval/return" in r]
     if rows:
-        plot_curves(rows, out / "learning_curve.png", x="env_steps",
-                    ys=plot_keys, title=f"{cfg.env}",
+        plot_curves(rows, out / "learning_curve.png", x="env_steps", ys=plot_keys, title=f"{cfg.env}",
                     reference=None if reference_return is None else {"eval/return": reference_return})
-    ckpt.close()
-    policies.close()
-    return RunResult(state=state, history=history, out_dir=out, wall_clock_s=wall, compile_s=compile_s)
+    for m in (ckpt, policies, *best.values()):
+        m.close()
+    return RunResult(state=state, history=history, out_dir=out, wall_clock_s=wall, compile_s=compile_s,
+                     selection=selection)
+
+
+def _evaluate(trainer, state, steps, on_eval) -> dict:
+    cfg = trainer.cfg
+    ev = jax.device_get(trainer.evaluate(state, eval_key(cfg.seed, steps)))
+    row = {"eval/return": float(np.mean(ev["return"])), "eval/return_std": float(np.std(ev["return"])),
+           "eval/length": float(np.mean(ev["length"]))}
+    if on_eval is not None:
+        row.update(on_eval(state, ev))
+    return row
+
+
+def _select(selection: dict, row: dict, state, best: dict) -> None:
+    """Keeps the best-oracle (ground-truth return) and best-blind (relative reward) models."""
+    for kind, key in (("oracle", "eval/return"), ("blind", BLIND_KEY)):
+        v = row.get(key)
+        if v is None or not np.isfinite(v):
+            continue
+        if kind not in selection or v > selection[kind]["value"]:
+            best[kind].save(row["env_steps"], selected_params(state))
+            selection[kind] = {"value": v, "env_steps": row["env_steps"], "eval/return": row["eval/return"]}
+    selection["last"] = {"env_steps": row["env_steps"], "eval/return": row["eval/return"]}
+
+
+def summary_returns(selection: dict) -> dict:
+    """Last / oracle / blind returns and the blind-selection decrease ratio (blind - oracle) / oracle."""
+    last = selection.get("last", {}).get("eval/return")
+    oracle = selection.get("oracle", {}).get("eval/return")
+    blind = selection.get("blind", {}).get("eval/return")
+    ratio = None if oracle in (None, 0) or blind is None else (blind - oracle) / abs(oracle)
+    return {"last_return": last, "oracle_return": oracle, "blind_return": blind,
+            "oracle_env_steps": selection.get("oracle", {}).get("env_steps"),
+            "blind_env_steps": selection.get("blind", {}).get("env_steps"),
+            "blind_decrease_ratio": ratio}
 
 
 def _chunks_done(cfg, env_steps: int) -> int:

@@ -49,15 +49,12 @@ def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_de
                    run_info={"algo": cfg.variant, "demo_return": demo_return,
                              "demo": cfg.demo or f"shipped:{cfg.env}"},
                    deadline_s=deadline_s)
-    h = res.history
-    best = max(h, key=lambda r: r["eval/return"]) if h else {}
-    blind = max(h, key=lambda r: r.get("eval/relative_reward", -1)) if h else {}
     summary = {"env": cfg.env, "variant": cfg.variant, "demo_return": demo_return,
                "env_steps": int(res.state.env_steps), "wall_clock_s": res.wall_clock_s,
-               "last_return": h[-1]["eval/return"] if h else None,
-               "oracle_return": best.get("eval/return"), "oracle_env_steps": best.get("env_steps"),
-               "blind_return": blind.get("eval/return"), "blind_env_steps": blind.get("env_steps"),
-               "device": str(jax.devices()[0].device_kind)}
+               **loop.summary_returns(res.selection), "device": str(jax.devices()[0].device_kind)}
+    for k in ("last", "oracle", "blind"):
+        v = summary[f"{k}_return"]
+        summary[f"{k}_normalized"] = None if v is None else v / demo_return
     write_json(Path(out) / "summary.json", summary)
     return res, summary
 
@@ -73,7 +70,8 @@ def main(argv=None) -> int:
     p.add_argument("--beta", type=float, default=None, help="GAIL reward weight beta in [0, 1]")
     p.add_argument("--no-hard-negatives", action="store_true", help="drop reversed-pair negatives")
     p.add_argument("--reward-path", default=None, help="faithful | split | split_bf16")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--resume", default=None, metavar="RUN_DIR",
+                   help="continue the run in RUN_DIR from its last checkpoint (--steps may raise the total)")
     args = p.parse_args(argv)
     return cli.main_guard(lambda: _main(args), args.debug)
 
@@ -83,15 +81,16 @@ def _main(args) -> int:
              "alpha_pos": args.alpha, "beta": args.beta, "reward_path": args.reward_path}
     if args.no_hard_negatives:
         extra["hard_negatives"] = False
-    cfg = cli.config_from_args(args, extra)
-    out = Path(args.out or f"runs/{cfg.env}-{cfg.variant}-seed{cfg.seed}")
-    if args.resume and not (out / "checkpoints").is_dir():
-        raise cli.UsageError(f"--resume: no checkpoints under {str(out)!r}; pass the run's --out")
+    if args.resume:
+        cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=("tdil+bc", "tdil+irl", "tdil"))
+    else:
+        cfg = cli.config_from_args(args, extra)
+        out = Path(args.out or f"runs/{cfg.env}-{cfg.variant}-seed{cfg.seed}")
     env_and_demo = load_demo(cfg)  # validate the demo before anything is written or compiled
     cli.check_writable(out)
     print(f"tdil: {cfg.variant} on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs, "
           f"reward path {cfg.reward_path} -> {out}", file=sys.stderr)
-    res, s = run_tdil(cfg, out, quiet=args.quiet, resume=args.resume, env_and_demo=env_and_demo)
+    res, s = run_tdil(cfg, out, quiet=args.quiet, resume=bool(args.resume), env_and_demo=env_and_demo)
     print(f"tdil: last return {s['last_return']:.1f}, oracle {s['oracle_return']:.1f}, blind "
           f"{s['blind_return']:.1f} (demo {s['demo_return']:.1f}) after {s['env_steps']:,} env steps, "
           f"{s['wall_clock_s']:.0f} s", file=sys.stderr)

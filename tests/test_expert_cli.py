@@ -26,7 +26,7 @@ def test_expert_trains_resumes_and_collects(tmp_path):
     meta = json.loads((out / "demo_point.json").read_text())
     np.testing.assert_allclose(meta["episode_returns"],
                                [d.episode(i)["reward"].sum() for i in range(3)], rtol=1e-5)
-    assert meta["env"] == "point" and "versions" in meta and meta["expert_env_steps"] == 928
+    assert meta["env"] == "point" and "versions" in meta and 128 < meta["expert_env_steps"] <= 928
     # distinct reset keys: different initial states
     assert len({tuple(d.episode(i)["obs"][0]) for i in range(3)}) == 3
     # inside an episode obs[t+1] == next_obs[t], truncated only at the end
