@@ -7,8 +7,9 @@ Run directory:
   checkpoints/<step>  full train state (orbax; last `keep_checkpoints`), buffer included
                       unless `checkpoint_buffer` is off
   policies/<step>     actor parameters at each evaluation
-  best_oracle/, best_blind/   the policy (and discriminator) with the best ground-truth
-                      return, and with the best relative reward (blind selection, SPEC §8)
+  best_oracle/, best_blind/, best_last/   the policy (and discriminator) with the best
+                      ground-truth return, with the best relative reward (blind selection,
+                      SPEC §8), and of the last evaluation
   selection.json      the running best values, so a resumed run keeps selecting correctly
   metrics.jsonl/.csv, tb/, learning_curve.png
 """
@@ -96,7 +97,7 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
                           f"(--resume {out}) or choose another --out")
     ckpt = Checkpointer(out / "checkpoints", keep=cfg.keep_checkpoints)
     policies = Checkpointer(out / "policies", keep=None)
-    best = {k: Checkpointer(out / f"best_{k}", keep=1) for k in ("oracle", "blind")}
+    best = {k: Checkpointer(out / f"best_{k}", keep=1) for k in ("oracle", "blind", "last")}
     t_start = time.time()
     sel_path = out / "selection.json"
     if resume and ckpt.latest_step() is not None:
@@ -185,6 +186,7 @@ def _select(selection: dict, row: dict, state, best: dict) -> None:
         if kind not in selection or v > selection[kind]["value"]:
             best[kind].save(row["env_steps"], selected_params(state))
             selection[kind] = {"value": v, "env_steps": row["env_steps"], "eval/return": row["eval/return"]}
+    best["last"].save(row["env_steps"], selected_params(state))
     selection["last"] = {"env_steps": row["env_steps"], "eval/return": row["eval/return"]}
 
 

@@ -129,3 +129,20 @@ def replay(env, qpos, qvel, actions):
         return jax.lax.scan(body, state, actions)[1]
 
     return jax.jit(run)(jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(actions))
+
+
+def rollout_sim_states(env, policy_fn, actor_params, key, episode_length: int):
+    """One deterministic episode: (qpos [T+1, nq], qvel [T+1, nv], reward [T], done [T])."""
+    def run(key):
+        state = env.reset(key)
+
+        def body(state, _):
+            nxt = env.step(state, policy_fn(actor_params, state.obs))
+            q, qd = sim_state(nxt)
+            return nxt, (q, qd, nxt.reward, nxt.done > 0.5)
+
+        q0, qd0 = sim_state(state)
+        _, (q, qd, r, d) = jax.lax.scan(body, state, None, length=episode_length)
+        return (jnp.concatenate([q0[None], q]), jnp.concatenate([qd0[None], qd]), r, d)
+
+    return jax.device_get(jax.jit(run)(key))

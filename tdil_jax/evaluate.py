@@ -1,0 +1,113 @@
+"""Evaluate a run's selected policy: seeded episodes, returns, relative reward, a video.
+
+    python -m tdil_jax.evaluate runs/hopper-tdil+bc-seed0                   # last policy
+    python -m tdil_jax.evaluate RUN_DIR --which blind --episodes 20
+    python -m tdil_jax.evaluate RUN_DIR --which oracle --video hopper.mp4   # MUJOCO_GL=egl
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported; use osmesa where EGL is missing
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from tdil_jax import cli
+from tdil_jax.checkpoint import Checkpointer, write_json
+from tdil_jax.envs import BatchedEnv, make_env
+from tdil_jax.networks import PairDiscriminator
+from tdil_jax.rollout import make_evaluator, rollout_sim_states
+from tdil_jax.sac import SAC
+
+WHICH = ("last", "oracle", "blind")
+
+
+def load_selected(run_dir: Path, which: str, cfg, obs_size: int, action_size: int):
+    """The params saved for `which` (actor, and the discriminator for TDIL runs) and their step."""
+    if which not in WHICH:
+        raise cli.UsageError(f"--which {which!r}: choose one of {', '.join(WHICH)}")
+    d = run_dir / f"best_{which}"
+    ckpt = Checkpointer(d, keep=1)
+    step = ckpt.latest_step()
+    if step is None:
+        raise cli.UsageError(f"no '{which}' policy under {str(run_dir)!r} (the run has not evaluated yet)")
+    sac = SAC(cfg, obs_size, action_size)
+    like = {"actor": sac.init(jax.random.PRNGKey(0)).actor_params}
+    algo = json.loads((run_dir / "config.json").read_text()).get("algo")
+    if algo != "sac-expert":  # TDIL runs keep the discriminator that scored the policy
+        z = jnp.zeros((1, obs_size))
+        like["disc"] = PairDiscriminator(tuple(cfg.disc_hidden_sizes)).init(jax.random.PRNGKey(0), z, z)
+    return sac, ckpt.restore(step, like), step
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tdil_jax.evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir")
+    p.add_argument("--which", default="last", help="last | oracle | blind")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--video", default=None, metavar="FILE.mp4", help="write a rendered rollout")
+    p.add_argument("--width", type=int, default=320)
+    p.add_argument("--height", type=int, default=240)
+    p.add_argument("--json", default=None, help="also write the results as JSON here")
+    p.add_argument("--debug", action="store_true")
+    args = p.parse_args(argv)
+    return cli.main_guard(lambda: _main(args), args.debug)
+
+
+def _main(args) -> int:
+    if args.episodes <= 0:
+        raise cli.UsageError("--episodes must be a positive integer")
+    cfg, run = cli.resume_config(args.run_dir)
+    env = make_env(cfg.env)
+    b = BatchedEnv(env, 1, cfg.episode_length)
+    sac, params, step = load_selected(run, args.which, cfg, b.obs_size, b.action_size)
+    score_fn, score_params, expert_score = None, None, None
+    if "disc" in params:
+        from tdil_jax.tdil import TDIL
+        from tdil_jax.train import load_demo
+        _, demo = load_demo(cfg)
+        tdil = TDIL(cfg, b.obs_size, b.action_size)
+        score_fn = tdil.score
+        score_params = (params["disc"], jnp.asarray(demo.next_obs))
+        expert_score = float(tdil.score(score_params, score_params[1]).sum())
+    evaluate = jax.jit(make_evaluator(env, args.episodes, cfg.episode_length, sac.act_deterministic,
+                                      score_fn=score_fn))
+    ev = jax.device_get(evaluate(params["actor"], jax.random.PRNGKey(args.seed), score_params))
+    rets = np.asarray(ev["return"])
+    result = {"run_dir": str(run), "which": args.which, "env_steps": step, "episodes": args.episodes,
+              "seed": args.seed, "returns": rets.tolist(), "mean_return": float(rets.mean()),
+              "std_return": float(rets.std())}
+    print(f"{cfg.env} {args.which} policy (env step {step}): return {rets.mean():.1f} ± {rets.std():.1f} "
+          f"over {args.episodes} episodes")
+    print("returns: " + " ".join(f"{r:.1f}" for r in rets))
+    if expert_score:
+        rel = float(np.mean(ev["score"])) / expert_score
+        result.update(relative_reward=rel, tdil_return=float(np.mean(ev["score"])), expert_score=expert_score)
+        print(f"relative reward: {rel:.3f} (agent {np.mean(ev['score']):.1f} / expert {expert_score:.1f})")
+    if args.video:
+        if getattr(getattr(env, "sys", None), "mj_model", None) is None:
+            raise cli.UsageError(f"--video: {cfg.env} has no MuJoCo model to render; use an MJX env")
+        from tdil_jax.video import render_frames, video_stride, write_mp4
+        q, qd, r, _ = rollout_sim_states(env, sac.act_deterministic, params["actor"],
+                                         jax.random.PRNGKey(args.seed), cfg.episode_length)
+        stride, fps = video_stride(env.dt)
+        frames = render_frames(env, q[::stride], qd[::stride], args.height, args.width)
+        write_mp4(args.video, frames, fps)
+        result["video"] = args.video
+        print(f"video: {args.video} ({len(frames)} frames, {fps:.0f} fps, return {float(np.sum(r)):.1f})")
+    if args.json:
+        write_json(args.json, result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,108 @@
+"""Exact resume across processes, model selection, the evaluation CLI and rendering."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from tdil_jax.checkpoint import Checkpointer
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--env", "point", "--quiet", "--set", "num_envs=4", "--set", "chunk_env_steps=200",
+        "--set", "eval_every=200", "--set", "warmup_steps=128", "--set", "episode_length=20",
+        "--set", "hidden_sizes=32,32", "--set", "disc_hidden_sizes=32,32", "--set", "batch_size=32",
+        "--set", "checkpoint_every=200"]
+
+
+def cli(*args):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
+    p = subprocess.run([sys.executable, "-m", "tdil_jax.train", *args], env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return p
+
+
+def leaves_of_last_checkpoint(run: Path):
+    ck = Checkpointer(run / "checkpoints", keep=None)
+    step = ck.latest_step()
+    payload = ck._mngr.restore(step)  # raw arrays, no target structure needed
+    return step, {k: np.asarray(v) for k, v in payload.items()}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, point_demo_path):
+    base = tmp_path_factory.mktemp("resume")
+    straight, split = base / "straight", base / "split"
+    demo = ["--demo", str(point_demo_path)]
+    cli(*TINY, *demo, "--steps", "528", "--out", str(straight))           # warm-up + 2 chunks
+    cli(*TINY, *demo, "--steps", "328", "--out", str(split))              # warm-up + 1 chunk
+    cli("--resume", str(split), "--steps", "528", "--quiet")              # + 1 chunk, new process
+    return straight, split
+
+
+def test_resume_in_new_process_is_exact(runs):
+    straight, split = runs
+    s1, a = leaves_of_last_checkpoint(straight)
+    s2, b = leaves_of_last_checkpoint(split)
+    assert s1 == s2 == 528 and a.keys() == b.keys() and len(a) > 20
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_selection_and_summary(runs):
+    straight, _ = runs
+    rows = [json.loads(l) for l in (straight / "metrics.jsonl").read_text().splitlines()]
+    evals = [r for r in rows if "eval/return" in r]
+    sel = json.loads((straight / "selection.json").read_text())
+    assert sel["oracle"]["env_steps"] == max(evals, key=lambda r: r["eval/return"])["env_steps"]
+    assert sel["blind"]["env_steps"] == max(evals, key=lambda r: r["eval/relative_reward"])["env_steps"]
+    s = json.loads((straight / "summary.json").read_text())
+    assert s["blind_decrease_ratio"] == pytest.approx((s["blind_return"] - s["oracle_return"])
+                                                      / abs(s["oracle_return"]))
+    for which in ("oracle", "blind", "last"):
+        assert Checkpointer(straight / f"best_{which}", keep=1).latest_step() is not None
+
+
+def test_resume_refuses_other_runs(tmp_path, capsys):
+    from tdil_jax.train import main
+
+    (tmp_path / "config.json").write_text(json.dumps({"algo": "sac-expert", "config": {"env": "point"}}))
+    (tmp_path / "checkpoints").mkdir()
+    assert main(["--resume", str(tmp_path)]) == 2
+    assert "made by 'sac-expert'" in capsys.readouterr().err
+
+
+def test_evaluate_cli(runs, tmp_path, capsys):
+    from tdil_jax.evaluate import main
+
+    straight, _ = runs
+    out = tmp_path / "ev.json"
+    assert main([str(straight), "--which", "oracle", "--episodes", "3", "--json", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert len(r["returns"]) == 3 and r["env_steps"] == json.loads(
+        (straight / "selection.json").read_text())["oracle"]["env_steps"]
+    assert 0 < r["relative_reward"] and "relative reward" in capsys.readouterr().out
+    assert main([str(straight), "--which", "best"]) == 2
+
+
+def test_render_frames_not_blank(tmp_path):
+    from tdil_jax.envs import make_env
+    from tdil_jax.video import render_frames, write_mp4
+
+    env = make_env("hopper")
+    model = env.sys.mj_model
+    q = np.stack([model.qpos0, model.qpos0 + 0.1])
+    qd = np.zeros((2, model.nv))
+    frames = render_frames(env, q, qd, height=48, width=64)
+    assert frames.shape == (2, 48, 64, 3)
+    for f in frames:
+        assert f.std() > 5.0 and len(np.unique(f.reshape(-1, 3), axis=0)) > 10  # not one colour
+    assert not np.array_equal(frames[0], frames[1])
+    path = write_mp4(tmp_path / "v.mp4", frames, fps=10)
+    import imageio.v2 as imageio
+    assert len(imageio.mimread(path)) == 2
