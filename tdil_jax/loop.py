@@ -80,7 +80,7 @@ def restore_state(trainer, ckpt: Checkpointer, step=None):
 
 def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = False,
         on_eval: Optional[Callable[[object, dict], dict]] = None,
-        reference_return: Optional[float] = None, plot_keys=("eval/return",),
+        references: Optional[dict] = None, plot_keys=("eval/return",),
         run_info: Optional[dict] = None, deadline_s: Optional[float] = None) -> RunResult:
     """Trains to `cfg.total_env_steps`, writing metrics, checkpoints and curves under out_dir.
 
@@ -88,7 +88,7 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
     the relative reward used for blind selection). With `deadline_s`, the run stops
     (evaluated and checkpointed) after the first chunk that ends past that many seconds;
     `resume=True` continues a run from its last checkpoint, bit for bit when the buffer
-    was checkpointed."""
+    was checkpointed. `references` maps plotted keys to a dashed "demo" line."""
     cfg = trainer.cfg
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -160,7 +160,7 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
     rows = [r for r in _read_rows(out) if "eval/return" in r]
     if rows:
         plot_curves(rows, out / "learning_curve.png", x="env_steps", ys=plot_keys, title=f"{cfg.env}",
-                    reference=None if reference_return is None else {"eval/return": reference_return})
+                    reference=references)
     for m in (ckpt, policies, *best.values()):
         m.close()
     return RunResult(state=state, history=history, out_dir=out, wall_clock_s=wall, compile_s=compile_s,

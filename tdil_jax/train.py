@@ -43,8 +43,8 @@ def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_de
         m["eval/normalized_return"] = float(np.mean(ev["return"])) / demo_return
         return m
 
-    res = loop.run(trainer, out, quiet=quiet, resume=resume, on_eval=on_eval, reference_return=demo_return,
-                   plot_keys=("eval/return", "eval/relative_reward",
+    res = loop.run(trainer, out, quiet=quiet, resume=resume, on_eval=on_eval, references={"eval/normalized_return": 1.0},
+                   plot_keys=("eval/normalized_return", "eval/tdil_return", "eval/relative_reward",
                               ("td/acc_pos", "td/acc_easy", "td/acc_hard")),
                    run_info={"algo": cfg.variant, "demo_return": demo_return,
                              "demo": cfg.demo or f"shipped:{cfg.env}"},

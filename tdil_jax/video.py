@@ -47,6 +47,7 @@ def write_mp4(path: str | Path, frames: np.ndarray, fps: float) -> Path:
     os.close(fd)
     try:
         imageio.mimwrite(tmp, list(frames), fps=fps, macro_block_size=1)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

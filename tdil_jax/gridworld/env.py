@@ -1,0 +1,331 @@
+"""The grid world of the paper's motivation (§3 "Analysis on the Sparse Reward Issue", Fig. 1).
+
+Cells are (x, y) with x to the right and y upwards; cell index i = y * width + x. Walls
+(the paper's red barriers) sit between two 4-adjacent cells. Four moves: 0 up, 1 right,
+2 down, 3 left; a move into a wall or off the grid leaves the agent where it is. The goal
+is absorbing (every move from it stays there), so the task is a fixed-horizon MDP with no
+terminal flag to bootstrap around.
+
+The dynamics are a pure function of (cell, action) on device arrays built once from the
+frozen `GridConfig`, so `reset`/`step` jit and vmap. The expert demonstration (one
+episode) is a BFS shortest path from `expert_start` to the goal, padded with the expert's
+stays in the absorbing goal up to `horizon` steps: the demo is a whole episode of the
+fixed-horizon MDP, as a demo is in the main trainer (SPEC "Environments").
+
+`reachability` is the exact one-step reachability matrix, the target of the optimal
+transition discriminator D*(s_i, s_j) = max_a 1[P(s_j | s_i, a) > 0] (paper Eq. 6).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from tdil_jax.types import Transition
+
+Cell = tuple[int, int]
+Wall = tuple[Cell, Cell]
+
+ACTIONS = ("up", "right", "down", "left")
+NUM_ACTIONS = 4
+MOVES = np.array([[0, 1], [1, 0], [0, -1], [-1, 0]], np.int32)   # (dx, dy) per action
+
+# Default layout (10 x 10, goal near the top-right corner in a pocket open to the south):
+# barrier segments run beside the expert path, so the cells on their far side are
+# geometrically next to an expert state but not one move from it.
+DEFAULT_WALLS: tuple[Wall, ...] = (
+    # south of the path's first leg (y = 3, x = 0..5): the cells below are behind a wall
+    *(((x, 2), (x, 3)) for x in range(0, 6)),
+    # ... and closed to the east, so that pocket opens only along the bottom row
+    ((5, 2), (6, 2)), ((5, 1), (6, 1)),
+    # west of the northward leg (x = 8, y = 4..6); (8, 7), the cell below the goal, stays
+    # open so that no one can idle there by bumping
+    *(((7, y), (8, y)) for y in range(4, 7)),
+    # the goal's pocket: walls west, east and north of the goal (8, 8)
+    ((7, 8), (8, 8)), ((8, 8), (9, 8)), ((8, 8), (8, 9)),
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class GridConfig:
+    """A grid layout. Change it with `dataclasses.replace`.
+
+    Attributes:
+        width: number of columns (x).
+        height: number of rows (y).
+        goal: the absorbing goal cell (x, y).
+        expert_start: where the expert's demonstration starts.
+        eval_start: the start of the greedy evaluation rollout (paper: bottom-left).
+        walls: barrier segments, each a pair of 4-adjacent cells it separates.
+        horizon: episode length (paper Fig. 2: a limit of 50 steps).
+        absorbing_goal: every move from the goal stays at the goal.
+        obs: "onehot" (one-hot cell) or "onehot_xy" (one-hot plus x, y scaled to [0, 1]).
+    """
+
+    width: int = 10
+    height: int = 10
+    goal: Cell = (8, 8)
+    expert_start: Cell = (0, 3)
+    eval_start: Cell = (0, 0)
+    walls: tuple[Wall, ...] = DEFAULT_WALLS
+    horizon: int = 50
+    absorbing_goal: bool = True
+    obs: str = "onehot"
+
+    def __post_init__(self):
+        if self.width < 1 or self.height < 1 or self.width * self.height < 2:
+            raise ValueError(f"grid must have at least 2 cells, got {self.width}x{self.height}")
+        for name in ("goal", "expert_start", "eval_start"):
+            self._check_cell(getattr(self, name), name)
+        for a, b in self.walls:
+            self._check_cell(a, "wall cell")
+            self._check_cell(b, "wall cell")
+            if abs(a[0] - b[0]) + abs(a[1] - b[1]) != 1:
+                raise ValueError(f"wall {a}|{b} must separate two 4-adjacent cells")
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if self.obs not in ("onehot", "onehot_xy"):
+            raise ValueError(f"obs must be 'onehot' or 'onehot_xy', got {self.obs!r}")
+
+    def _check_cell(self, c, name):
+        if len(c) != 2 or not (0 <= c[0] < self.width and 0 <= c[1] < self.height):
+            raise ValueError(f"{name} {c} is outside the {self.width}x{self.height} grid")
+
+    @property
+    def num_cells(self) -> int:
+        return self.width * self.height
+
+    @property
+    def obs_size(self) -> int:
+        return self.num_cells + (2 if self.obs == "onehot_xy" else 0)
+
+    def index(self, cell: Cell) -> int:
+        return int(cell[1]) * self.width + int(cell[0])
+
+    def cell(self, index: int) -> Cell:
+        return int(index) % self.width, int(index) // self.width
+
+
+# Static tables (numpy, from the layout) -------------------------------------------------
+def blocked_moves(cfg: GridConfig) -> np.ndarray:
+    """[num_cells, 4] bool: the move leaves the cell in place (a wall or the grid's edge)."""
+    blocked = np.zeros((cfg.num_cells, NUM_ACTIONS), bool)
+    walls = {frozenset((tuple(a), tuple(b))) for a, b in cfg.walls}
+    for i in range(cfg.num_cells):
+        x, y = cfg.cell(i)
+        for a, (dx, dy) in enumerate(MOVES):
+            nx, ny = x + dx, y + dy
+            off = not (0 <= nx < cfg.width and 0 <= ny < cfg.height)
+            blocked[i, a] = off or frozenset(((x, y), (nx, ny))) in walls
+    return blocked
+
+
+def transition_table(cfg: GridConfig) -> np.ndarray:
+    """[num_cells, 4] int32: the cell each move leads to (deterministic dynamics)."""
+    blocked = blocked_moves(cfg)
+    idx = np.arange(cfg.num_cells)
+    delta = MOVES[:, 0][None, :] + cfg.width * MOVES[:, 1][None, :]        # [1, 4]
+    nxt = np.where(blocked, idx[:, None], idx[:, None] + delta).astype(np.int32)
+    if cfg.absorbing_goal:
+        nxt[cfg.index(cfg.goal)] = cfg.index(cfg.goal)
+    return nxt
+
+
+def reachability(cfg: GridConfig) -> np.ndarray:
+    """Exact one-step reachability: R[i, j] = some move takes cell i to cell j (paper Eq. 6).
+
+    Bumping into a wall or the edge keeps the agent in place, so R[i, i] holds for such
+    cells (and for the absorbing goal)."""
+    nxt = transition_table(cfg)
+    reach = np.zeros((cfg.num_cells, cfg.num_cells), bool)
+    reach[np.repeat(np.arange(cfg.num_cells), NUM_ACTIONS), nxt.reshape(-1)] = True
+    return reach
+
+
+def cell_xy(cfg: GridConfig) -> np.ndarray:
+    """[num_cells, 2] float32 (x, y) coordinates of every cell."""
+    i = np.arange(cfg.num_cells)
+    return np.stack([i % cfg.width, i // cfg.width], -1).astype(np.float32)
+
+
+def shortest_path(cfg: GridConfig, start: Cell | None = None,
+                  order: tuple[int, ...] = (1, 0, 3, 2)) -> tuple[list[int], list[int]]:
+    """A shortest path (walls respected) from `start` (default `expert_start`) to the goal.
+
+    Descends the BFS distance to the goal; where several moves do, the first in `order`
+    (default right, up, left, down) wins. Returns (cells, actions): cells[0] = start,
+    cells[-1] = goal, len(actions) = len(cells) - 1."""
+    nxt, dist = transition_table(cfg), distances_to_goal(cfg)
+    i = cfg.index(cfg.expert_start if start is None else start)
+    if dist[i] < 0:
+        raise ValueError(f"the goal {cfg.goal} is unreachable from {cfg.cell(i)}")
+    cells, actions = [i], []
+    while dist[i] > 0:
+        a = next(a for a in order if dist[nxt[i, a]] == dist[i] - 1)
+        i = int(nxt[i, a])
+        cells.append(i)
+        actions.append(a)
+    return cells, actions
+
+
+def distances_to_goal(cfg: GridConfig) -> np.ndarray:
+    """[num_cells] int: the fewest moves from each cell to the goal (walls respected; -1: never)."""
+    nxt = transition_table(cfg)
+    big = cfg.num_cells + 1
+    dist = np.full(cfg.num_cells, big, np.int64)
+    dist[cfg.index(cfg.goal)] = 0
+    for _ in range(cfg.num_cells):                      # Bellman relaxation to the fixed point
+        dist = np.minimum(dist, 1 + dist[nxt].min(axis=1))
+        dist[cfg.index(cfg.goal)] = 0
+    return np.where(dist >= big, -1, dist)
+
+
+# Device-side environment --------------------------------------------------------------
+@struct.dataclass
+class GridState:
+    cell: jax.Array   # [...] int32
+    t: jax.Array      # [...] int32, steps taken in this episode
+
+
+class ExpertDemo(NamedTuple):
+    """The single demonstration as arrays (one row per transition, padded to the horizon)."""
+
+    cells: np.ndarray        # [N] int  s^e_0..s^e_{N-1}
+    actions: np.ndarray      # [N] int
+    next_cells: np.ndarray   # [N] int  s^e_1..s^e_N
+    path_cells: np.ndarray   # [L + 1] int, the BFS path itself (start .. goal)
+    obs: np.ndarray          # [N, obs_size]
+    action_onehot: np.ndarray  # [N, 4]
+    next_obs: np.ndarray     # [N, obs_size]
+
+
+class GridWorld:
+    """Static tables of one layout plus pure, jit/vmap-able `reset`, `step` and `observe`."""
+
+    def __init__(self, cfg: GridConfig = GridConfig()):
+        self.cfg = cfg
+        self.num_cells, self.obs_size = cfg.num_cells, cfg.obs_size
+        self.goal = cfg.index(cfg.goal)
+        self.eval_start = cfg.index(cfg.eval_start)
+        self.table_np = transition_table(cfg)
+        self.table = jnp.asarray(self.table_np)          # [C, 4]
+        self.xy_np = cell_xy(cfg)
+        self.xy = jnp.asarray(self.xy_np)                # [C, 2]
+        self.scale = jnp.asarray([max(cfg.width - 1, 1), max(cfg.height - 1, 1)], jnp.float32)
+
+    def observe(self, cell):
+        """Observation of cell indices [...] -> [..., obs_size] float32."""
+        obs = jax.nn.one_hot(cell, self.num_cells, dtype=jnp.float32)
+        if self.cfg.obs == "onehot_xy":
+            obs = jnp.concatenate([obs, self.xy[cell] / self.scale], axis=-1)
+        return obs
+
+    def cell_of(self, obs):
+        """Cell index of observations [..., obs_size] -> [...] int32."""
+        return jnp.argmax(obs[..., : self.num_cells], axis=-1).astype(jnp.int32)
+
+    def all_obs(self):
+        """[C, obs_size]: the observation of every cell, in index order."""
+        return self.observe(jnp.arange(self.num_cells))
+
+    def move(self, cell, action):
+        """Deterministic dynamics: the next cell of (cell, action), both int arrays [...]."""
+        return self.table[cell, action]
+
+    def reset(self, key, shape=()):
+        """Uniform random start cells (the paper's uniform p0(s0))."""
+        cell = jax.random.randint(key, shape, 0, self.num_cells, jnp.int32)
+        return GridState(cell=cell, t=jnp.zeros(shape, jnp.int32))
+
+    def step(self, state: GridState, action, key):
+        """One step of a batch of episodes with auto-reset.
+
+        Returns (next_state, transition). The transition keeps the true next cell; the
+        reward field is the ground truth (1 on entering the goal), which no learner reads.
+        An episode is truncated after `horizon` steps or after one step taken from the goal
+        (the absorbing goal then repeats itself: one such transition per visit is enough).
+        Nothing is `terminated`: the goal is absorbing, so values bootstrap everywhere."""
+        nxt = self.move(state.cell, action)
+        t = state.t + 1
+        truncated = (t >= self.cfg.horizon) | (state.cell == self.goal)
+        reward = ((nxt == self.goal) & (state.cell != self.goal)).astype(jnp.float32)
+        tr = Transition(obs=self.observe(state.cell),
+                        action=jax.nn.one_hot(action, NUM_ACTIONS, dtype=jnp.float32),
+                        reward=reward, next_obs=self.observe(nxt),
+                        terminated=jnp.zeros_like(truncated), truncated=truncated)
+        fresh = self.reset(key, state.cell.shape)
+        next_state = GridState(cell=jnp.where(truncated, fresh.cell, nxt),
+                               t=jnp.where(truncated, 0, t))
+        return next_state, tr
+
+    def greedy_rollout(self, actions, start=None):
+        """Cells visited by the deterministic policy `actions` [C] from `start` for `horizon` steps.
+
+        Returns (cells [horizon + 1], steps_to_goal): the first step at the goal, or the
+        horizon when it never arrives (paper Fig. 2's "steps per episode", limit 50)."""
+        start = self.eval_start if start is None else start
+
+        def body(cell, _):
+            nxt = self.table[cell, actions[cell]]
+            return nxt, nxt
+
+        _, cells = jax.lax.scan(body, jnp.int32(start), None, length=self.cfg.horizon)
+        cells = jnp.concatenate([jnp.asarray([start], jnp.int32), cells])
+        at_goal = cells == self.goal
+        steps = jnp.where(jnp.any(at_goal), jnp.argmax(at_goal), self.cfg.horizon)
+        return cells, steps.astype(jnp.int32)
+
+    def expert_demo(self, pad_to_horizon: bool = True) -> ExpertDemo:
+        """The BFS expert's episode; after the goal it keeps choosing 'up' (the goal is absorbing)."""
+        path, acts = shortest_path(self.cfg)
+        cells, actions = list(path[:-1]), list(acts)
+        if pad_to_horizon:
+            n_pad = max(self.cfg.horizon - len(actions), 1)
+        else:
+            n_pad = 1 if self.cfg.absorbing_goal else 0
+        cells += [self.goal] * n_pad
+        actions += [0] * n_pad
+        cells_a, actions_a = np.asarray(cells), np.asarray(actions)
+        next_a = self.table_np[cells_a, actions_a]
+        obs = np.asarray(self.observe(jnp.asarray(cells_a)))
+        return ExpertDemo(cells=cells_a, actions=actions_a, next_cells=next_a,
+                          path_cells=np.asarray(path), obs=obs,
+                          action_onehot=np.eye(NUM_ACTIONS, dtype=np.float32)[actions_a],
+                          next_obs=np.asarray(self.observe(jnp.asarray(next_a))))
+
+
+# Cell sets used by the figures and the tests -------------------------------------------
+def neighbours(cfg: GridConfig, i: int) -> list[int]:
+    """4-adjacent cells of i inside the grid, walls ignored (geometric neighbours)."""
+    x, y = cfg.cell(i)
+    out = []
+    for dx, dy in MOVES:
+        nx, ny = x + dx, y + dy
+        if 0 <= nx < cfg.width and 0 <= ny < cfg.height:
+            out.append(cfg.index((nx, ny)))
+    return out
+
+
+def proximity_sets(cfg: GridConfig, expert_cells) -> dict[str, np.ndarray]:
+    """Cells off the expert path split by how they relate to it (appendix "expert proximity").
+
+    Returns a dict of int arrays:
+        expert: the expert states.
+        proximity: not expert, and some single move reaches an expert state.
+        behind_wall: not expert, 4-adjacent to an expert state, but no move reaches one.
+    """
+    reach = reachability(cfg)
+    expert = np.unique(np.asarray(expert_cells))
+    is_expert = np.zeros(cfg.num_cells, bool)
+    is_expert[expert] = True
+    can_reach = reach[:, expert].any(axis=1)
+    beside = np.array([any(is_expert[j] for j in neighbours(cfg, i)) for i in range(cfg.num_cells)])
+    return {"expert": expert,
+            "proximity": np.flatnonzero(~is_expert & can_reach),
+            "behind_wall": np.flatnonzero(~is_expert & beside & ~can_reach)}
