@@ -72,15 +72,36 @@ def main(argv=None) -> int:
     p.add_argument("--reward-path", default=None, help="faithful | split | split_bf16")
     p.add_argument("--resume", default=None, metavar="RUN_DIR",
                    help="continue the run in RUN_DIR from its last checkpoint (--steps may raise the total)")
+    p.add_argument("--seeds", type=int, default=None, metavar="N",
+                   help="train N seeds (keys split from --seed) in one program, batched over a run axis")
+    p.add_argument("--sweep", default=None, metavar="FIELD=V1,V2,...",
+                   help="also sweep one dynamic setting in the same program, e.g. beta=0,0.1,0.5 "
+                        "(runs = seeds x values; static fields: see launch/static_sweep.sh)")
+    p.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize() first (multi-process / SLURM launches)")
     args = p.parse_args(argv)
     return cli.main_guard(lambda: _main(args), args.debug)
 
 
-def _main(args) -> int:
+def _overrides(args) -> dict:
+    """Config overrides named by the TDIL-specific flags."""
     extra = {"variant": args.variant, "demo": args.demo, "num_demos": args.num_demos,
              "alpha_pos": args.alpha, "beta": args.beta, "reward_path": args.reward_path}
     if args.no_hard_negatives:
         extra["hard_negatives"] = False
+    return extra
+
+
+def _main(args) -> int:
+    if getattr(args, "distributed", False):
+        try:
+            jax.distributed.initialize()  # before anything touches a device
+        except (ValueError, RuntimeError) as e:
+            raise cli.UsageError(f"--distributed: jax.distributed.initialize() failed ({e}); launch "
+                                 f"under a cluster manager (see launch/slurm_sweep.sh) or drop --distributed") from None
+    if args.seeds is not None or args.sweep is not None:
+        return _main_sweep(args)
+    extra = _overrides(args)
     if args.resume:
         cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=("tdil+bc", "tdil+irl", "tdil"))
     else:
@@ -94,6 +115,31 @@ def _main(args) -> int:
     print(f"tdil: last return {s['last_return']:.1f}, oracle {s['oracle_return']:.1f}, blind "
           f"{s['blind_return']:.1f} (demo {s['demo_return']:.1f}) after {s['env_steps']:,} env steps, "
           f"{s['wall_clock_s']:.0f} s", file=sys.stderr)
+    return 0
+
+
+def _main_sweep(args) -> int:
+    """--seeds / --sweep: seeds x values runs in one program (tdil_jax.sweep.run_sweep)."""
+    from tdil_jax import sweep
+
+    if args.resume:
+        raise cli.UsageError("--resume continues one run; it cannot be combined with --seeds/--sweep")
+    seeds = 1 if args.seeds is None else args.seeds
+    if seeds < 1:
+        raise cli.UsageError(f"--seeds {seeds}: must be at least 1")
+    cfg = cli.config_from_args(args, _overrides(args))
+    parsed = None if args.sweep is None else sweep.parse_sweep(args.sweep)  # refuse before compiling
+    if parsed is not None:
+        cfg = sweep.sweep_config(cfg, *parsed)
+    tag = "" if parsed is None else f"-{parsed[0]}"
+    out = Path(args.out or f"runs/{cfg.env}-{cfg.variant}-seeds{seeds}{tag}")
+    env_and_demo = load_demo(cfg)
+    cli.check_writable(out)
+    n_runs = seeds * (1 if parsed is None else len(parsed[1]))
+    print(f"tdil: {cfg.variant} on {cfg.env}, {n_runs} runs ({seeds} seeds"
+          f"{'' if parsed is None else f' x {parsed[0]}=' + ','.join(f'{v:g}' for v in parsed[1])}) in one "
+          f"program, {cfg.total_env_steps:,} env steps each -> {out}", file=sys.stderr)
+    sweep.run_sweep(cfg, out, seeds=seeds, sweep=parsed, quiet=args.quiet, env_and_demo=env_and_demo)
     return 0
 
 

@@ -1,0 +1,404 @@
+"""Seeds and sweeps in one program: R runs of one `Trainer` batched over a leading run axis.
+
+    bt = make_batched(trainer, R)
+    states = bt.prefill(bt.init(run_keys(cfg.seed, R)))     # every leaf [R, ...]
+    states = apply_sweep(states, "beta", [0.0, 0.1, ...])    # per-run dynamic settings
+    states = shard_runs(states)                              # run axis across local devices
+    states, metrics = bt.train_chunk(states)                 # metrics [R]
+
+Only dynamic settings can be swept: those in `state.hparams` (gamma, tau, disc_tau,
+alpha_pos, beta, bc_weight, actor_filter) and the learning rates, which sit in the optax
+`inject_hyperparams` states. Static fields (shapes, loop lengths, switches) change the
+compiled program: run them as separate programs (launch/static_sweep.sh).
+
+`run_sweep` is the host loop of the `--seeds/--sweep` command line: modelled on loop.run
+(chunks, evaluations, metrics rows with `seed=` the run index, a checkpoint per run under
+out/run{i}/checkpoints) and a results table (results.json) of mean +- std over seeds per
+sweep value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, NamedTuple, Optional, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from tdil_jax.config import Config, ConfigError
+
+# config field -> key in state.hparams
+HPARAM_FIELDS = {"gamma": "gamma", "tau": "tau", "disc_tau": "disc_tau", "alpha_pos": "alpha_pos",
+                 "beta": "beta", "bc_weight": "bc_weight", "actor_filter": "actor_filter"}
+# config field -> (attribute path of an inject_hyperparams optimiser state)
+LR_FIELDS = {"actor_lr": ("sac", "actor_opt_state"), "critic_lr": ("sac", "critic_opt_state"),
+             "alpha_lr": ("sac", "alpha_opt_state"), "disc_lr": ("extra", "disc_opt_state"),
+             "gail_lr": ("extra", "gail_opt_state")}
+SWEEPABLE = tuple(HPARAM_FIELDS) + tuple(LR_FIELDS)
+# fields whose value > 0 switches a part of the program on (built with the largest value)
+_SWITCH_FIELDS = ("beta", "bc_weight")
+
+
+class BatchedTrainer(NamedTuple):
+    trainer: Any
+    num_runs: int
+    init: Callable          # keys [R] -> states (jitted)
+    prefill: Callable       # states -> states (jitted, donated)
+    train_chunk: Callable   # states -> (states, metrics [R]) (jitted once, donated)
+    evaluate: Callable      # (states, keys [R]) -> dict of [R, episodes] arrays (jitted)
+
+
+def run_keys(seed: int, num_runs: int):
+    """One key per run, all from the root seed."""
+    return jax.random.split(jax.random.PRNGKey(seed), num_runs)
+
+
+def make_batched(trainer, num_runs: int) -> BatchedTrainer:
+    """The trainer's single-run functions vmapped over a leading run axis and jitted."""
+    if not isinstance(num_runs, int) or num_runs < 1:
+        raise ValueError(f"num_runs must be a positive integer, got {num_runs!r}")
+
+    def _check(keys):
+        if keys.shape[0] != num_runs:
+            raise ValueError(f"expected {num_runs} keys (one per run), got {keys.shape[0]}")
+
+    init_v = jax.jit(jax.vmap(trainer.init))
+    eval_v = jax.jit(jax.vmap(trainer.evaluate))
+
+    def init(keys):
+        _check(keys)
+        return init_v(keys)
+
+    def evaluate(states, keys):
+        _check(keys)
+        return eval_v(states, keys)
+
+    return BatchedTrainer(
+        trainer=trainer, num_runs=num_runs, init=init,
+        prefill=jax.jit(jax.vmap(trainer.prefill), donate_argnums=0),
+        train_chunk=jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0),
+        evaluate=evaluate)
+
+
+# --- sweeps ----------------------------------------------------------------------------
+
+def _refuse(field: str, why: str):
+    raise ConfigError(f"cannot sweep '{field}' in one program: {why}; run each value as a separate "
+                      f"program instead (see launch/static_sweep.sh)")
+
+
+def check_sweepable(field: str) -> None:
+    """Raises ConfigError unless `field` is a dynamic setting a batched run can vary."""
+    fields = {f.name: f for f in dataclasses.fields(Config)}
+    if field not in fields:
+        raise ConfigError(f"cannot sweep '{field}': unknown config field; sweepable: {', '.join(SWEEPABLE)}")
+    if fields[field].metadata.get("static", False):
+        _refuse(field, "it is static (it changes the compiled program: shapes, loop lengths or switches)")
+    if field == "seed":
+        raise ConfigError("cannot sweep 'seed': use --seeds N (one program, N seeds from the root seed)")
+    if field not in SWEEPABLE:
+        _refuse(field, f"it is baked into the compiled program; sweepable fields: {', '.join(SWEEPABLE)}")
+
+
+def parse_sweep(spec: str) -> tuple[str, list[float]]:
+    """'beta=0,0.1,0.5' -> ('beta', [0.0, 0.1, 0.5]); refuses static or unknown fields."""
+    if not isinstance(spec, str) or "=" not in spec:
+        raise ConfigError(f"--sweep {spec!r}: expected FIELD=V1,V2,..., e.g. --sweep beta=0,0.1,0.5")
+    field, vals = (s.strip() for s in spec.split("=", 1))
+    check_sweepable(field)
+    try:
+        values = [float(v) for v in vals.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise ConfigError(f"--sweep {spec!r}: values must be numbers separated by commas") from None
+    if not values:
+        raise ConfigError(f"--sweep {spec!r}: give at least one value, e.g. {field}=0.1,0.5")
+    if len(set(values)) != len(values):
+        raise ConfigError(f"--sweep {spec!r}: values repeat")
+    if not all(math.isfinite(v) for v in values):
+        raise ConfigError(f"--sweep {spec!r}: values must be finite")
+    return field, values
+
+
+def sweep_config(cfg: Config, field: str, values: Sequence[float]) -> Config:
+    """The config the trainer is built with: each value validated; for beta / bc_weight the
+    largest value, so GAIL / BC are in the program whenever any run needs them."""
+    check_sweepable(field)
+    for v in values:
+        dataclasses.replace(cfg, **{field: float(v)})  # validates the value (ConfigError)
+    if field == "gail_lr" and cfg.effective_beta <= 0:
+        raise ConfigError("cannot sweep 'gail_lr' with beta = 0: there is no GAIL discriminator; "
+                          "set --beta > 0 or --variant tdil+irl")
+    if field in _SWITCH_FIELDS:
+        return dataclasses.replace(cfg, **{field: float(max(values))})
+    return cfg
+
+
+def apply_sweep(states, field: str, values_per_run):
+    """Sets `field` per run: `values_per_run` has one value per run (leading axis of states)."""
+    check_sweepable(field)
+    vals = np.asarray(values_per_run, np.float32).reshape(-1)
+    R = jax.tree_util.tree_leaves(states)[0].shape[0]
+    if vals.shape[0] != R:
+        raise ValueError(f"apply_sweep: {vals.shape[0]} values for {R} runs")
+    if field in HPARAM_FIELDS:
+        key = HPARAM_FIELDS[field]
+        if key not in states.hparams:
+            raise ConfigError(f"cannot sweep '{field}': this trainer has no such setting "
+                              f"(it has {', '.join(sorted(states.hparams))})")
+        old = states.hparams[key]
+        new = jnp.asarray(vals, old.dtype)
+        if hasattr(old, "sharding"):
+            new = jax.device_put(new, old.sharding)
+        return states.replace(hparams={**states.hparams, key: new})
+    outer, attr = LR_FIELDS[field]
+    holder = getattr(states, outer)
+    opt = None if holder is None else getattr(holder, attr, None)
+    if opt is None or not hasattr(opt, "hyperparams"):
+        need = " (it needs beta > 0)" if field == "gail_lr" else ""
+        raise ConfigError(f"cannot sweep '{field}': this trainer has no {attr}{need}")
+    old = opt.hyperparams["learning_rate"]
+    new = jnp.asarray(vals, old.dtype).reshape(old.shape)
+    if hasattr(old, "sharding"):
+        new = jax.device_put(new, old.sharding)
+    opt = opt._replace(hyperparams={**opt.hyperparams, "learning_rate": new})
+    return states.replace(**{outer: holder.replace(**{attr: opt})})
+
+
+def swept_values(states, field: str) -> np.ndarray:
+    """The per-run values of a sweepable field in `states` ([R])."""
+    check_sweepable(field)
+    if field in HPARAM_FIELDS:
+        return np.asarray(jax.device_get(states.hparams[HPARAM_FIELDS[field]]))
+    outer, attr = LR_FIELDS[field]
+    return np.asarray(jax.device_get(getattr(getattr(states, outer), attr).hyperparams["learning_rate"]))
+
+
+# --- devices ---------------------------------------------------------------------------
+
+def shard_runs(states, devices=None):
+    """Puts the run axis of every leaf across `devices` (default: all local devices)."""
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+    devices = list(jax.local_devices() if devices is None else devices)
+    leaves = jax.tree_util.tree_leaves(states)
+    R = leaves[0].shape[0]
+    if R % len(devices):
+        raise ConfigError(f"{R} runs cannot be split evenly over {len(devices)} devices; use a number "
+                         f"of runs (seeds x sweep values) divisible by {len(devices)}")
+    bad = [l.shape for l in leaves if l.ndim == 0 or l.shape[0] != R]
+    if bad:
+        raise ValueError(f"every leaf must have the run axis ({R}) first; got shapes {bad[:3]}")
+    mesh = Mesh(np.array(devices), ("runs",))
+    return jax.device_put(states, NamedSharding(mesh, P("runs")))
+
+
+def run_slice(states, i: int):
+    return jax.tree_util.tree_map(lambda x: x[i], states)
+
+
+# --- results ---------------------------------------------------------------------------
+
+def run_returns(rows: list[dict], demo_return: float, blind_key: str = "eval/relative_reward") -> dict:
+    """Final, oracle-best and blind-best returns of one run's eval rows, and normalised ones."""
+    ev = [r for r in rows if "eval/return" in r]
+    if not ev:
+        return {}
+    final = ev[-1]["eval/return"]
+    oracle = max(r["eval/return"] for r in ev)
+    scored = [r for r in ev if r.get(blind_key) is not None and np.isfinite(r[blind_key])]
+    blind_row = max(scored, key=lambda r: r[blind_key]) if scored else None  # first max wins
+    blind = None if blind_row is None else blind_row["eval/return"]
+    out = {"final_return": final, "oracle_return": oracle, "blind_return": blind,
+           "blind_env_steps": None if blind_row is None else blind_row["env_steps"]}
+    for k in ("final", "oracle", "blind"):
+        v = out[f"{k}_return"]
+        out[f"{k}_normalized"] = None if v is None else v / demo_return
+    return out
+
+
+def _mean_std(xs):
+    xs = [x for x in xs if x is not None]
+    if not xs:
+        return {"mean": None, "std": None, "n": 0}
+    return {"mean": float(np.mean(xs)), "std": float(np.std(xs)), "n": len(xs)}
+
+
+def summarize(rows: list[dict], runs: list[dict], demo_return: float, field: Optional[str]) -> list[dict]:
+    """One entry per sweep value: mean +- std over its seeds of the normalised returns."""
+    by_run: dict[int, list] = {}
+    for r in rows:
+        by_run.setdefault(r["seed"], []).append(r)
+    groups: dict[Any, list] = {}
+    for run in runs:
+        res = run_returns(sorted(by_run.get(run["run"], []), key=lambda r: r["env_steps"]), demo_return)
+        run.update(res)
+        groups.setdefault(run["value"], []).append(run)
+    table = []
+    for value, rs in groups.items():
+        entry = {"field": field, "value": value, "runs": [r["run"] for r in rs]}
+        for k in ("final", "oracle", "blind"):
+            entry[f"{k}_normalized"] = _mean_std([r.get(f"{k}_normalized") for r in rs])
+        table.append(entry)
+    return table
+
+
+def format_table(table: list[dict], field: Optional[str]) -> str:
+    def f(ms):
+        return "-" if ms["mean"] is None else f"{ms['mean']:.3f} ± {ms['std']:.3f}"
+
+    head = f"{field or 'runs':>12}  {'seeds':>5}  {'final':>15}  {'oracle':>15}  {'blind':>15}"
+    lines = [head, "-" * len(head)]
+    for e in table:
+        v = "-" if e["value"] is None else f"{e['value']:g}"
+        lines.append(f"{v:>12}  {len(e['runs']):>5}  {f(e['final_normalized']):>15}  "
+                     f"{f(e['oracle_normalized']):>15}  {f(e['blind_normalized']):>15}")
+    return "\n".join(lines)
+
+
+# --- the host loop ---------------------------------------------------------------------
+
+def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple] = None,
+              quiet: bool = False, env_and_demo=None, devices=None) -> dict:
+    """Trains seeds x len(values) TDIL runs in one program; returns the results dict.
+
+    Run i has sweep value values[i // seeds] and seed index i % seeds; its key is
+    run_keys(cfg.seed, R)[i]. Metrics rows carry seed=i and the swept value as
+    `sweep/<field>`. With several processes (jax.distributed), each process trains its own
+    block of runs of the global R x process_count under out/process{p}."""
+    from tdil_jax.checkpoint import Checkpointer, write_json
+    from tdil_jax.logger import MetricsLogger, Progress, plot_curves
+    from tdil_jax.loop import BLIND_KEY, FORMAT_VERSION, RunDirError, eval_key
+    from tdil_jax.tdil import eval_metrics, make_tdil_trainer
+    from tdil_jax.train import load_demo
+
+    if not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError(f"--seeds {seeds!r}: must be a positive integer")
+    if sweep is None:
+        field, values = None, [None]
+    else:
+        field, values = parse_sweep(sweep) if isinstance(sweep, str) else (sweep[0], list(sweep[1]))
+        cfg = sweep_config(cfg, field, values)
+    R = seeds * len(values)
+    n_dev = len(jax.local_devices() if devices is None else devices)
+    if R % n_dev:
+        raise ConfigError(f"{R} runs ({seeds} seeds x {len(values)} values) cannot be split evenly over "
+                          f"{n_dev} devices; choose --seeds so that the number of runs is divisible by {n_dev}")
+    n_proc, proc = jax.process_count(), jax.process_index()
+    out = Path(out_dir)
+    if n_proc > 1:
+        out = out / f"process{proc}"
+    out.mkdir(parents=True, exist_ok=True)
+    if any(d.is_dir() and any(d.iterdir()) for d in out.glob("run*/checkpoints")):
+        raise RunDirError(f"directory {str(out)!r} already holds sweep checkpoints; choose another --out")
+    run_ids = [proc * R + i for i in range(R)]
+    env, demo = env_and_demo or load_demo(cfg)
+    demo_return = float(np.mean(demo.episode_return))
+    trainer = make_tdil_trainer(cfg, demo, env)
+    bt = make_batched(trainer, R)
+    runs = [{"run": run_ids[i], "seed_index": i % seeds, "value": values[i // seeds]} for i in range(R)]
+    write_json(out / "config.json", {"format_version": FORMAT_VERSION, "config": cfg.to_dict(),
+                                     "algo": cfg.variant, "demo_return": demo_return,
+                                     "demo": cfg.demo or f"shipped:{cfg.env}", "seeds": seeds,
+                                     "sweep": None if field is None else {"field": field, "values": values},
+                                     "runs": runs})
+
+    t_start = time.time()
+    keys = run_keys(cfg.seed, R * n_proc)[proc * R:(proc + 1) * R]
+    states = bt.init(keys)
+    if field is not None:
+        states = apply_sweep(states, field, [values[i // seeds] for i in range(R)])
+    if n_dev > 1 or devices is not None:
+        states = shard_runs(states, devices)
+    states = bt.prefill(states)
+    jax.block_until_ready(states)
+    ckpts = [Checkpointer(out / f"run{run_ids[i]}" / "checkpoints", keep=cfg.keep_checkpoints)
+             for i in range(R)]
+    logger = MetricsLogger(out)
+    total = cfg.warmup_iterations * cfg.num_envs + cfg.num_chunks * cfg.chunk_env_steps
+    evals_every = cfg.eval_every // cfg.chunk_env_steps
+    last_ckpt = int(states.env_steps[0])
+    sweep_col = None if field is None else f"sweep/{field}"
+    compile_s, nonfinite = 0.0, set()
+    rows: list[dict] = []
+    with Progress(total, quiet=quiet) as bar:
+        bar.update(last_ckpt)
+        for c in range(cfg.num_chunks):
+            t0 = time.time()
+            states, metrics = bt.train_chunk(states)
+            metrics = jax.device_get(metrics)
+            steps = int(jax.device_get(states.env_steps[0]))
+            grad_steps = int(jax.device_get(states.grad_steps[0]))
+            if c == 0:
+                compile_s = time.time() - t0
+            last = c == cfg.num_chunks - 1
+            ev = None
+            if (c + 1) % evals_every == 0 or last or c == 0:
+                ev_keys = jax.vmap(jax.random.fold_in, (None, 0))(
+                    eval_key(cfg.seed, steps), jnp.asarray(run_ids, jnp.uint32))
+                ev = jax.device_get(bt.evaluate(states, ev_keys))
+            now = time.time() - t_start
+            for i in range(R):
+                row = {"env_steps": steps, "grad_steps": grad_steps, "time_s": now,
+                       **{k: float(v[i]) for k, v in metrics.items()}}
+                if sweep_col is not None:
+                    row[sweep_col] = float(values[i // seeds])
+                bad = [k for k in metrics if k != "train/return" and not np.isfinite(row[k])]
+                if bad and i not in nonfinite:
+                    nonfinite.add(i)
+                    print(f"warning: run {run_ids[i]}: non-finite {', '.join(bad)} in chunk {c} "
+                          f"(env step {steps}); the other runs go on", file=sys.stderr)
+                if ev is not None:
+                    ev_i = {k: v[i] for k, v in ev.items()}
+                    row.update({"eval/return": float(np.mean(ev_i["return"])),
+                                "eval/return_std": float(np.std(ev_i["return"])),
+                                "eval/length": float(np.mean(ev_i["length"])),
+                                **eval_metrics(None, ev_i),
+                                "eval/normalized_return": float(np.mean(ev_i["return"])) / demo_return})
+                logger.write(steps, row, seed=run_ids[i])
+                rows.append({**row, "seed": run_ids[i], "step": steps})
+            if steps - last_ckpt >= cfg.checkpoint_every or last:
+                saved = states if cfg.checkpoint_buffer else states.replace(buffer=None)
+                for i in range(R):
+                    ckpts[i].save(steps, run_slice(saved, i))
+                last_ckpt = steps
+            if ev is not None:
+                rets = [r["eval/return"] for r in rows[-R:]]
+                bar.update(steps, ret=float(np.mean(rets)))
+            else:
+                bar.update(steps)
+    logger.close()
+    for ck in ckpts:
+        ck.close()
+    wall = time.time() - t_start
+    ev_rows = [r for r in rows if "eval/return" in r]
+    table = summarize(ev_rows, runs, demo_return, field)
+    results = {"env": cfg.env, "variant": cfg.variant, "demo_return": demo_return, "seeds": seeds,
+               "sweep_field": field, "values": values, "num_runs": R, "env_steps": steps,
+               "wall_clock_s": wall, "compile_s": compile_s,
+               "devices": [str(d) for d in (jax.local_devices() if devices is None else devices)],
+               "device_kind": str(jax.local_devices()[0].device_kind),
+               "normalized_by": "demo return", "blind_key": BLIND_KEY,
+               "table": table, "runs": runs}
+    write_json(out / "results.json", results)
+    if ev_rows:
+        plot_curves(ev_rows, out / "learning_curve.png", x="env_steps",
+                    ys=("eval/normalized_return", "eval/relative_reward"),
+                    title=f"{cfg.env}: {R} runs" + ("" if field is None else f", sweep over {field}"),
+                    reference={"eval/normalized_return": 1.0})
+        if field is not None and len(values) > 1:  # one figure per value: its seeds and their mean
+            for v in values:
+                mine = [r for r in ev_rows if r[sweep_col] == float(v)]
+                plot_curves(mine, out / f"learning_curve_{field}={v:g}.png", x="env_steps",
+                            ys=("eval/normalized_return", "eval/relative_reward"),
+                            title=f"{cfg.env}: {field}={v:g}, {seeds} seeds",
+                            reference={"eval/normalized_return": 1.0})
+    text = format_table(table, field)
+    results["table_text"] = text
+    print(f"normalised returns (by the demo's return {demo_return:.1f}), mean ± std over seeds:\n{text}",
+          file=sys.stderr)
+    return results
