@@ -1,1 +1,18 @@
-"""The paper's motivating grid world (§3, Fig. 1-2) in pure JAX: env, discrete SAC, figures."""
+"""The paper's motivating grid world (§3 "Analysis on the Sparse Reward Issue", Fig. 1-2).
+
+`env`: the pure-JAX grid (walls, absorbing goal, BFS expert, exact reachability).
+`agent`: discrete SAC with the IRL / L2 / TDIL / TDIL+BC rewards, all methods in one
+vmapped program, and the measurements. `plots`: the figures. `python -m tdil_jax.gridworld`
+writes them (docs/GRIDWORLD.md).
+"""
+
+from tdil_jax.gridworld.agent import (METHODS, AgentConfig, GridTrainer, GridTrainState, RunResult,
+                                      greedy_steps, make_trainer, reward_contrast, select,
+                                      td_ablation, td_accuracy, train_methods)
+from tdil_jax.gridworld.env import (ACTIONS, GridConfig, GridState, GridWorld, proximity_sets,
+                                    reachability, shortest_path, transition_table)
+
+__all__ = ["ACTIONS", "METHODS", "AgentConfig", "GridConfig", "GridState", "GridTrainState",
+           "GridTrainer", "GridWorld", "RunResult", "greedy_steps", "make_trainer",
+           "proximity_sets", "reachability", "reward_contrast", "select", "shortest_path",
+           "td_ablation", "td_accuracy", "train_methods", "transition_table"]

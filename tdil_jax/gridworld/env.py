@@ -65,7 +65,8 @@ class GridConfig:
         walls: barrier segments, each a pair of 4-adjacent cells it separates.
         horizon: episode length (paper Fig. 2: a limit of 50 steps).
         absorbing_goal: every move from the goal stays at the goal.
-        obs: "onehot" (one-hot cell) or "onehot_xy" (one-hot plus x, y scaled to [0, 1]).
+
+    Observations are one-hot cells: [width * height] float32.
     """
 
     width: int = 10
@@ -76,7 +77,6 @@ class GridConfig:
     walls: tuple[Wall, ...] = DEFAULT_WALLS
     horizon: int = 50
     absorbing_goal: bool = True
-    obs: str = "onehot"
 
     def __post_init__(self):
         if self.width < 1 or self.height < 1 or self.width * self.height < 2:
@@ -90,8 +90,6 @@ class GridConfig:
                 raise ValueError(f"wall {a}|{b} must separate two 4-adjacent cells")
         if self.horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {self.horizon}")
-        if self.obs not in ("onehot", "onehot_xy"):
-            raise ValueError(f"obs must be 'onehot' or 'onehot_xy', got {self.obs!r}")
 
     def _check_cell(self, c, name):
         if len(c) != 2 or not (0 <= c[0] < self.width and 0 <= c[1] < self.height):
@@ -103,7 +101,7 @@ class GridConfig:
 
     @property
     def obs_size(self) -> int:
-        return self.num_cells + (2 if self.obs == "onehot_xy" else 0)
+        return self.num_cells
 
     def index(self, cell: Cell) -> int:
         return int(cell[1]) * self.width + int(cell[0])
@@ -217,14 +215,10 @@ class GridWorld:
         self.table = jnp.asarray(self.table_np)          # [C, 4]
         self.xy_np = cell_xy(cfg)
         self.xy = jnp.asarray(self.xy_np)                # [C, 2]
-        self.scale = jnp.asarray([max(cfg.width - 1, 1), max(cfg.height - 1, 1)], jnp.float32)
 
     def observe(self, cell):
         """Observation of cell indices [...] -> [..., obs_size] float32."""
-        obs = jax.nn.one_hot(cell, self.num_cells, dtype=jnp.float32)
-        if self.cfg.obs == "onehot_xy":
-            obs = jnp.concatenate([obs, self.xy[cell] / self.scale], axis=-1)
-        return obs
+        return jax.nn.one_hot(cell, self.num_cells, dtype=jnp.float32)
 
     def cell_of(self, obs):
         """Cell index of observations [..., obs_size] -> [...] int32."""
