@@ -18,7 +18,6 @@ transition discriminator D*(s_i, s_j) = max_a 1[P(s_j | s_i, a) > 0] (paper Eq. 
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 from typing import NamedTuple
 

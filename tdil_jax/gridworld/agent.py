@@ -1,0 +1,647 @@
+"""Discrete SAC on the grid world with the paper's four reward choices (§3, Fig. 1-2).
+
+Rewards (per transition (s, a, s'); `hparams` weights pick one, so every method is the
+same compiled program and a comparison is one `vmap` over methods x seeds):
+  irl      R_IRL(s, a) = D_gail(s, a)                               (GAIL, SPEC §4)
+  l2       R_L2(s') = -min_j ||xy(s') - xy(s^e_j)||                 (geometric, PWIL-like)
+  tdil     R_TDIL(s') = sum_j D_hat(s', s^e_j) over expert next states (paper Eq. 7)
+  tdil_bc  R_TDIL plus the BC cross-entropy -log pi(a^e | s^e)      (paper "R_sur + BC")
+  bc       no RL: only the BC cross-entropy (Fig. 1 (e))
+  l2_bc    R_L2 plus BC: a control that differs from tdil_bc only in the reward metric.
+
+Discrete SAC (Christodoulou, 2019) with a softmax policy over the 4 moves and twin Q heads:
+  critic  y = r + gamma sum_a' pi(a'|s') (min_i Qbar_i(s', a') - alpha log pi(a'|s'))
+  actor   L_pi = E_s sum_a pi(a|s) (alpha log pi(a|s) - min_i Q_i(s, a))
+  alpha   L_alpha = log alpha * (H(pi(.|s)) - H_target),  H_target = ratio * log 4
+The goal is absorbing and nothing terminates, so every target bootstraps.
+
+The transition discriminator is trained on the agent's own transitions with
+`tdil_jax.discriminator.td_loss` (Eq. 8-10) and Polyak-copied into D_hat with
+`target_update`; rewards come from D_hat via `tdil_jax.rewards.tdil_reward`, the GAIL
+discriminator uses `gail_loss` / `gail_reward`, optimisers are `tdil_jax.sac.adam` and
+`grad_step`. Per iteration (SPEC §7 order): store -> D step + D_hat -> D_gail step ->
+rewards for an agent and an expert batch -> critic step on each -> actor (+BC) and alpha
+-> critic target. Grid settings that differ from SPEC (all fields of `AgentConfig`,
+measured in docs/GRIDWORLD.md):
+  * `disc_tau` 0.05 (SPEC 1e-4) and critic `tau` 0.1 (SPEC 1e-4 / 0.005): runs are ~10^3
+    updates, so the targets must follow within ~10-20 updates.
+  * `hard_negatives` False: the grid's moves are reversible, so the reversed pair (s', s)
+    of one agent transition is the positive pair of another; with hard negatives the
+    weighted-BCE optimum is D = alpha p / (alpha p + p') on a two-way move taken p and p'
+    times each way (< 0.5 in at least one direction of every two-way move, and always on
+    self-loops). The paper's premise for hard negatives ("most reversed transitions are
+    invalid", §4.3) holds in MuJoCo, not here. `td_ablation` measures it.
+  * `alpha_pos` 0.9 (SPEC 0.99; one of the paper's ablation values): with 0.99 the easy
+    negatives weigh 0.01 and D spends ~500 updates calling every pair reachable
+    (`td_ablation` measures it), half of a grid run.
+  * `normalize_rewards`: R_TDIL / N and R_L2 / max|R_L2| (a constant scale; with the
+    temperature tuned automatically it leaves the soft-optimal policy unchanged).
+  * The SAC and BC terms share one actor step (L = sac_weight L_pi + bc_weight L_BC, the
+    BC a cross-entropy on the discrete expert actions); no actor reward filter (SPEC §7
+    step 4 would drop every agent state under R_L2 <= 0).
+  * The policy is a table of logits (`actor_hidden_sizes` = ()): with a shared 64-unit
+    hidden layer the greedy TDIL+BC policy stalled on a wall bump in 2 of 4 seeds
+    (measured); with the table all 4 reached the goal by the shortest path.
+  * R_TDIL is evaluated once per update on every cell (`tdil_reward` on the C cell
+    observations, "split" path) and gathered by the batch's next cells: the same values
+    as per-row evaluation, on a discrete state space, for C instead of 2B rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple, Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from tdil_jax import buffer as buffer_lib
+from tdil_jax import discriminator as disc_lib
+from tdil_jax import rewards as rewards_lib
+from tdil_jax.gridworld import env as env_lib
+from tdil_jax.gridworld.env import (NUM_ACTIONS, GridConfig, GridState, GridWorld, proximity_sets,
+                                    reachability)
+from tdil_jax.networks import PairDiscriminator
+from tdil_jax.sac import SACState, adam, grad_step
+from tdil_jax.types import Transition
+
+# name -> reward/loss weights; every method runs the same train_step.
+METHODS: dict[str, dict[str, float]] = {
+    "bc":      dict(w_irl=0.0, w_l2=0.0, w_tdil=0.0, bc_weight=1.0, sac_weight=0.0),
+    "irl":     dict(w_irl=1.0, w_l2=0.0, w_tdil=0.0, bc_weight=0.0, sac_weight=1.0),
+    "l2":      dict(w_irl=0.0, w_l2=1.0, w_tdil=0.0, bc_weight=0.0, sac_weight=1.0),
+    "tdil":    dict(w_irl=0.0, w_l2=0.0, w_tdil=1.0, bc_weight=0.0, sac_weight=1.0),
+    "tdil_bc": dict(w_irl=0.0, w_l2=0.0, w_tdil=1.0, bc_weight=1.0, sac_weight=1.0),
+    "l2_bc":   dict(w_irl=0.0, w_l2=1.0, w_tdil=0.0, bc_weight=1.0, sac_weight=1.0),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentConfig:
+    """Discrete SAC + discriminators for the grid. Change it with `dataclasses.replace`.
+
+    Attributes:
+        hidden_sizes: each Q head (a ReLU MLP on the one-hot observation).
+        actor_hidden_sizes: the policy; () is a table of logits [cells, 4].
+        disc_hidden_sizes: transition and GAIL discriminators.
+        num_envs: parallel episodes stepped per iteration.
+        iterations: train_steps of a run (each: num_envs env steps + one update).
+        chunk_iterations: train_steps per jitted chunk.
+        warmup_iterations: env steps (x num_envs) from the untrained policy before updates.
+        batch_size: agent and expert batch size.
+        buffer_size: replay capacity (FIFO).
+        gamma: discount.
+        tau: critic Polyak rate.
+        disc_tau: D_hat Polyak rate (SPEC: 1e-4; faster here because runs are short).
+        alpha_pos: positive-sample weight of the transition discriminator loss (Eq. 8).
+        hard_negatives: use the reversed pairs (s', s) as negatives (Eq. 10).
+        lr: Adam learning rate of the critic, log alpha and D_gail.
+        actor_lr: Adam learning rate of the policy.
+        disc_lr: Adam learning rate of the transition discriminator (with alpha_pos = 0.99
+            the easy negatives weigh 0.01, so D needs a larger step to learn them in a
+            short run).
+        normalize_rewards: divide R_TDIL by N (the demo's length) and R_L2 by its largest
+            magnitude on the grid, so that every method's reward is O(1). With the
+            temperature tuned automatically a constant reward scale leaves the soft-optimal
+            policy unchanged; it only keeps Q within reach of Adam's step size.
+        init_alpha: initial SAC temperature.
+        target_entropy_ratio: H_target as a fraction of log 4.
+        expert_critic_step: a second critic step on the expert batch (SPEC §7 step 6).
+        reward_path: `tdil_reward` path ("faithful" or "split").
+        methods: the methods a run trains (keys of METHODS).
+        seeds: seeds per method.
+        seed: the base seed.
+    """
+
+    hidden_sizes: tuple[int, ...] = (64,)
+    actor_hidden_sizes: tuple[int, ...] = ()
+    disc_hidden_sizes: tuple[int, ...] = (64,)
+    num_envs: int = 8
+    iterations: int = 1200
+    chunk_iterations: int = 200
+    warmup_iterations: int = 250
+    batch_size: int = 128
+    buffer_size: int = 20000
+    gamma: float = 0.95
+    tau: float = 0.1
+    disc_tau: float = 0.05
+    alpha_pos: float = 0.9
+    hard_negatives: bool = False
+    lr: float = 3e-3
+    actor_lr: float = 1e-2
+    disc_lr: float = 1e-2
+    normalize_rewards: bool = True
+    init_alpha: float = 0.1
+    target_entropy_ratio: float = 0.5
+    expert_critic_step: bool = True
+    reward_path: str = "split"
+    methods: tuple[str, ...] = tuple(METHODS)
+    seeds: int = 2
+    seed: int = 0
+
+    def __post_init__(self):
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown:
+            raise ValueError(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
+        if self.iterations % self.chunk_iterations:
+            raise ValueError("iterations must be a multiple of chunk_iterations")
+        if not 0.0 < self.alpha_pos < 1.0:
+            raise ValueError(f"alpha_pos must be in (0, 1), got {self.alpha_pos}")
+        if self.reward_path not in ("faithful", "split"):
+            raise ValueError(f"reward_path must be 'faithful' or 'split', got {self.reward_path!r}")
+        if min(self.num_envs, self.batch_size, self.seeds, self.iterations) < 1:
+            raise ValueError("num_envs, batch_size, seeds and iterations must be >= 1")
+
+
+class CellMLP(nn.Module):
+    """A ReLU MLP on a one-hot cell observation, its first layer read as a table row.
+
+    Dense(one_hot(c)) = W[c] + b, so the first layer is an `nn.Embed` lookup: the same
+    function as `tdil_jax.networks.MLP` on the one-hot vector, without multiplying by the
+    zeros. With no hidden layers it is a plain table [num_cells, out_size]."""
+
+    num_cells: int
+    hidden_sizes: Sequence[int]
+    out_size: int
+
+    @nn.compact
+    def __call__(self, obs):
+        cell = jnp.argmax(obs[..., : self.num_cells], axis=-1)
+        sizes = tuple(self.hidden_sizes)
+        if not sizes:
+            return nn.Embed(self.num_cells, self.out_size)(cell)
+        x = nn.relu(nn.Embed(self.num_cells, sizes[0])(cell))
+        for h in sizes[1:]:
+            x = nn.relu(nn.Dense(h)(x))
+        return nn.Dense(self.out_size)(x)
+
+
+class TwinQ(nn.Module):
+    """Two Q heads over the 4 moves: [..., 2, 4]."""
+
+    num_cells: int
+    hidden_sizes: Sequence[int]
+
+    @nn.compact
+    def __call__(self, obs):
+        return jnp.stack([CellMLP(self.num_cells, self.hidden_sizes, NUM_ACTIONS)(obs),
+                          CellMLP(self.num_cells, self.hidden_sizes, NUM_ACTIONS)(obs)], axis=-2)
+
+
+@struct.dataclass
+class Expert:
+    """The demonstration on device (N transitions, padded to the horizon)."""
+
+    obs: jax.Array          # [N, d]
+    action: jax.Array       # [N, 4] one-hot
+    action_index: jax.Array  # [N] int32
+    next_obs: jax.Array     # [N, d]  s^e_1..s^e_N: the R_TDIL reference set
+    next_cell: jax.Array    # [N] int32
+
+
+@struct.dataclass
+class DiscState:
+    td_params: Any
+    td_target_params: Any
+    td_opt_state: Any
+    gail_params: Any
+    gail_opt_state: Any
+
+
+@struct.dataclass
+class GridTrainState:
+    """Everything a run carries: one pytree, vmappable over methods and seeds."""
+
+    sac: SACState
+    disc: DiscState
+    buffer: buffer_lib.BufferState
+    env_state: GridState
+    key: jax.Array           # typed PRNG key, the training stream
+    step: jax.Array          # int32 train_steps done
+    hparams: dict            # float32 scalars: method weights and coefficients
+
+
+class GridTrainer(NamedTuple):
+    """Static pieces and jitted functions of one (layout, agent config)."""
+
+    env: GridWorld
+    agent_cfg: AgentConfig
+    expert: Expert
+    l2_map: jax.Array        # [C] R_L2 of arriving in each cell
+    init: Callable           # (key, hparams) -> GridTrainState
+    prefill: Callable        # state -> state
+    train_chunk: Callable    # state -> (state, metrics [chunk])
+    policy_probs: Callable   # actor_params -> [C, 4]
+    reward_maps: Callable    # state -> {"irl": [C, 4], "l2": [C], "tdil": [C]}
+    td_probs: Callable       # td_params -> [C, C] D(s_i, s_j)
+
+
+def compact(env: GridWorld, tr: Transition) -> Transition:
+    """A transition as the replay buffer stores it: cells and the action as index floats [..., 1]."""
+    as_index = lambda x: x[..., None].astype(jnp.float32)
+    return tr.replace(obs=as_index(env.cell_of(tr.obs)), action=as_index(jnp.argmax(tr.action, -1)),
+                      next_obs=as_index(env.cell_of(tr.next_obs)))
+
+
+def expand(env: GridWorld, tr: Transition) -> Transition:
+    """Inverse of `compact`: one-hot observations and actions again."""
+    idx = lambda x: x[..., 0].astype(jnp.int32)
+    return tr.replace(obs=env.observe(idx(tr.obs)),
+                      action=jax.nn.one_hot(idx(tr.action), NUM_ACTIONS, dtype=jnp.float32),
+                      next_obs=env.observe(idx(tr.next_obs)))
+
+
+def method_hparams(cfg: AgentConfig, method: str) -> dict[str, jax.Array]:
+    """The dynamic scalars of one method (weights of METHODS plus the coefficients)."""
+    hp = {**METHODS[method], "gamma": cfg.gamma, "tau": cfg.tau, "disc_tau": cfg.disc_tau,
+          "alpha_pos": cfg.alpha_pos}
+    return {k: jnp.float32(v) for k, v in hp.items()}
+
+
+def expert_on_device(env: GridWorld) -> Expert:
+    demo = env.expert_demo()
+    return Expert(obs=jnp.asarray(demo.obs), action=jnp.asarray(demo.action_onehot),
+                  action_index=jnp.asarray(demo.actions, jnp.int32),
+                  next_obs=jnp.asarray(demo.next_obs),
+                  next_cell=jnp.asarray(demo.next_cells, jnp.int32))
+
+
+def l2_reward_map(env: GridWorld) -> jax.Array:
+    """R_L2 per cell: minus the Euclidean distance to the nearest expert state, [C]."""
+    demo = env.expert_demo()
+    expert_xy = env.xy_np[np.unique(np.concatenate([demo.cells, demo.next_cells]))]
+    d = np.linalg.norm(env.xy_np[:, None, :] - expert_xy[None, :, :], axis=-1)
+    return jnp.asarray(-d.min(axis=1), jnp.float32)
+
+
+def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentConfig()) -> GridTrainer:
+    """Builds the env, networks and the jitted `init`, `prefill` and `train_chunk`.
+
+    The returned functions act on one run; `train_methods` vmaps them over methods x seeds."""
+    env = GridWorld(grid_cfg)
+    expert = expert_on_device(env)
+    l2_map = l2_reward_map(env)
+    all_obs = env.all_obs()                                          # [C, d]
+    actor = CellMLP(env.num_cells, cfg.actor_hidden_sizes, NUM_ACTIONS)
+    critic = TwinQ(env.num_cells, cfg.hidden_sizes)
+    td, gail = PairDiscriminator(cfg.disc_hidden_sizes), PairDiscriminator(cfg.disc_hidden_sizes)
+    opt, actor_opt, td_opt = adam(cfg.lr), adam(cfg.actor_lr), adam(cfg.disc_lr)
+    n_expert = expert.obs.shape[0]
+    tdil_scale = 1.0 / n_expert if cfg.normalize_rewards else 1.0
+    l2_scale = 1.0 / float(jnp.max(jnp.abs(l2_map))) if cfg.normalize_rewards else 1.0
+    target_entropy = cfg.target_entropy_ratio * np.log(NUM_ACTIONS)
+    B, E = cfg.batch_size, cfg.num_envs
+
+    td_logit = lambda p, x, y: td.apply(p, x, y)
+    gail_logit = lambda p, s, a: gail.apply(p, s, a)
+
+    def init(key, hparams) -> GridTrainState:
+        k_actor, k_critic, k_td, k_gail, k_env, k_train = jax.random.split(key, 6)
+        obs, act = jnp.zeros((1, env.obs_size)), jnp.zeros((1, NUM_ACTIONS))
+        actor_params = actor.init(k_actor, obs)
+        critic_params = critic.init(k_critic, obs)
+        log_alpha = jnp.log(jnp.float32(cfg.init_alpha))
+        sac = SACState(actor_params=actor_params, critic_params=critic_params,
+                       target_critic_params=critic_params, log_alpha=log_alpha,
+                       actor_opt_state=actor_opt.init(actor_params),
+                       critic_opt_state=opt.init(critic_params),
+                       alpha_opt_state=opt.init(log_alpha))
+        td_params = td.init(k_td, obs, obs)
+        gail_params = gail.init(k_gail, obs, act)
+        disc = DiscState(td_params=td_params, td_target_params=td_params,
+                         td_opt_state=td_opt.init(td_params), gail_params=gail_params,
+                         gail_opt_state=opt.init(gail_params))
+        return GridTrainState(sac=sac, disc=disc,
+                              buffer=buffer_lib.init(cfg.buffer_size, 1, 1),
+                              env_state=env.reset(k_env, (E,)), key=k_train, step=jnp.int32(0),
+                              hparams=hparams)
+
+    # Acting -------------------------------------------------------------------------------
+    def act_insert(actor_params, env_state, buf, key):
+        k_act, k_reset = jax.random.split(key)
+        logits = actor.apply(actor_params, env.observe(env_state.cell))      # [E, 4]
+        action = jax.random.categorical(k_act, logits)
+        env_state, tr = env.step(env_state, action, k_reset)
+        return env_state, buffer_lib.insert(buf, compact(env, tr))
+
+    def prefill(state: GridTrainState) -> GridTrainState:
+        def body(carry, k):
+            env_state, buf = carry
+            return act_insert(state.sac.actor_params, env_state, buf, k), None
+
+        key, k_prefill = jax.random.split(state.key)
+        (env_state, buf), _ = jax.lax.scan(body, (state.env_state, state.buffer),
+                                           jax.random.split(k_prefill, cfg.warmup_iterations))
+        return state.replace(env_state=env_state, buffer=buf, key=key)
+
+    # Rewards ------------------------------------------------------------------------------
+    def tdil_map(td_target_params):
+        """R_TDIL of arriving in each cell, [C] (Eq. 7 via `tdil_reward`)."""
+        return rewards_lib.tdil_reward(td_logit, td_target_params, all_obs, expert.next_obs,
+                                       cfg.reward_path)
+
+    def reward(hp, disc: DiscState, r_tdil_map, obs, action, next_obs):
+        nxt = env.cell_of(next_obs)
+        r_irl = rewards_lib.gail_reward(gail_logit, disc.gail_params, obs, action)
+        return (hp["w_irl"] * r_irl + hp["w_l2"] * l2_scale * l2_map[nxt]
+                + hp["w_tdil"] * tdil_scale * r_tdil_map[nxt])
+
+    # Losses -------------------------------------------------------------------------------
+    def critic_loss(critic_params, sac: SACState, obs, action, rew, next_obs, hp):
+        logits_next = actor.apply(sac.actor_params, next_obs)                  # [B, 4]
+        pi_next, logp_next = jax.nn.softmax(logits_next), jax.nn.log_softmax(logits_next)
+        q_next = jnp.min(critic.apply(sac.target_critic_params, next_obs), axis=-2)  # [B, 4]
+        alpha = jnp.exp(sac.log_alpha)
+        v_next = jnp.sum(pi_next * (q_next - alpha * logp_next), axis=-1)
+        y = jax.lax.stop_gradient(rew + hp["gamma"] * v_next)                  # [B]
+        q = jnp.sum(critic.apply(critic_params, obs) * action[:, None, :], axis=-1)  # [B, 2]
+        loss = 0.5 * jnp.sum(jnp.mean((q - y[:, None]) ** 2, axis=0))
+        return loss, {"q": jnp.mean(q)}
+
+    def actor_loss(actor_params, sac: SACState, obs, expert_obs, expert_action, hp):
+        logits = actor.apply(actor_params, obs)
+        pi, logp = jax.nn.softmax(logits), jax.nn.log_softmax(logits)
+        q = jax.lax.stop_gradient(jnp.min(critic.apply(sac.critic_params, obs), axis=-2))
+        alpha = jnp.exp(sac.log_alpha)
+        l_sac = jnp.mean(jnp.sum(pi * (alpha * logp - q), axis=-1))
+        entropy = jnp.mean(-jnp.sum(pi * logp, axis=-1))
+        l_bc = -jnp.mean(jnp.sum(jax.nn.log_softmax(actor.apply(actor_params, expert_obs))
+                                 * expert_action, axis=-1))
+        loss = hp["sac_weight"] * l_sac + hp["bc_weight"] * l_bc
+        return loss, {"entropy": entropy, "bc_ce": l_bc}
+
+    def alpha_loss(log_alpha, entropy):
+        return log_alpha * jax.lax.stop_gradient(entropy - target_entropy), {}
+
+    # One iteration ------------------------------------------------------------------------
+    def train_step(state: GridTrainState, _):
+        (key, k_env, k_td, k_gail_agent, k_gail_expert, k_agent, k_expert,
+         k_actor_batch) = jax.random.split(state.key, 8)
+        hp, sac, disc = state.hparams, state.sac, state.disc
+
+        # 1. act in E envs and store the transitions
+        env_state, buf = act_insert(sac.actor_params, state.env_state, state.buffer, k_env)
+
+        # 2. transition discriminator on agent transitions (Eq. 8-10), then D_hat (Polyak)
+        tb = expand(env, buffer_lib.sample(buf, k_td, B))
+        td_params, td_opt_state, _, m_td = grad_step(
+            lambda p: disc_lib.td_loss(td_logit, p, tb.obs, tb.next_obs, hp["alpha_pos"],
+                                       cfg.hard_negatives),
+            disc.td_params, disc.td_opt_state, td_opt)
+        td_target = disc_lib.target_update(td_params, disc.td_target_params, hp["disc_tau"])
+
+        # 3. GAIL discriminator: expert (s, a) vs agent (s, a)
+        gb = expand(env, buffer_lib.sample(buf, k_gail_agent, B))
+        ei = jax.random.randint(k_gail_expert, (B,), 0, expert.obs.shape[0])
+        gail_params, gail_opt_state, _, m_gail = grad_step(
+            lambda p: disc_lib.gail_loss(gail_logit, p, expert.obs[ei], expert.action[ei],
+                                         gb.obs, gb.action),
+            disc.gail_params, disc.gail_opt_state, opt)
+        disc = DiscState(td_params=td_params, td_target_params=td_target, td_opt_state=td_opt_state,
+                         gail_params=gail_params, gail_opt_state=gail_opt_state)
+
+        # 4. batches and rewards (from D_hat and the new D_gail)
+        ab = expand(env, buffer_lib.sample(buf, k_agent, B))                  # leaves [B, ...]
+        xi = jax.random.randint(k_expert, (B,), 0, expert.obs.shape[0])
+        e_obs, e_act, e_next = expert.obs[xi], expert.action[xi], expert.next_obs[xi]
+        r_map = tdil_map(td_target)                                           # [C]
+        r_agent = reward(hp, disc, r_map, ab.obs, ab.action, ab.next_obs)     # [B]
+        r_expert = reward(hp, disc, r_map, e_obs, e_act, e_next)              # [B]
+
+        # 5. critic on the agent batch, then on the expert batch
+        c_params, c_opt, c_loss, m_c = grad_step(critic_loss, sac.critic_params, sac.critic_opt_state,
+                                                 opt, sac, ab.obs, ab.action, r_agent, ab.next_obs, hp)
+        sac = sac.replace(critic_params=c_params, critic_opt_state=c_opt)
+        if cfg.expert_critic_step:
+            c_params, c_opt, _, _ = grad_step(critic_loss, sac.critic_params, sac.critic_opt_state,
+                                              opt, sac, e_obs, e_act, r_expert, e_next, hp)
+            sac = sac.replace(critic_params=c_params, critic_opt_state=c_opt)
+
+        # 6. actor (soft policy improvement x sac_weight + BC x bc_weight), then alpha
+        bi = jax.random.randint(k_actor_batch, (B,), 0, expert.obs.shape[0])
+        a_params, a_opt, _, m_a = grad_step(actor_loss, sac.actor_params, sac.actor_opt_state, actor_opt,
+                                            sac, ab.obs, expert.obs[bi], expert.action[bi], hp)
+        log_alpha, al_opt, _, _ = grad_step(alpha_loss, sac.log_alpha, sac.alpha_opt_state, opt,
+                                            m_a["entropy"])
+        sac = sac.replace(actor_params=a_params, actor_opt_state=a_opt, log_alpha=log_alpha,
+                          alpha_opt_state=al_opt)
+
+        # 7. critic target
+        sac = sac.replace(target_critic_params=optax.incremental_update(
+            sac.critic_params, sac.target_critic_params, hp["tau"]))
+
+        # 8. the greedy rollout from the evaluation start (paper Fig. 2)
+        greedy = jnp.argmax(actor.apply(sac.actor_params, all_obs), axis=-1)  # [C]
+        _, steps = env.greedy_rollout(greedy)
+        metrics = {**m_td, **m_gail, "critic_loss": c_loss, "q": m_c["q"],
+                   "entropy": m_a["entropy"], "bc_ce": m_a["bc_ce"], "alpha": jnp.exp(log_alpha),
+                   "reward/agent": jnp.mean(r_agent), "reward/expert": jnp.mean(r_expert),
+                   "steps_to_goal": steps}
+        state = state.replace(sac=sac, disc=disc, buffer=buf, env_state=env_state, key=key,
+                              step=state.step + 1)
+        return state, metrics
+
+    def train_chunk(state: GridTrainState):
+        return jax.lax.scan(train_step, state, None, length=cfg.chunk_iterations)
+
+    def policy_probs(actor_params):
+        return jax.nn.softmax(actor.apply(actor_params, all_obs), axis=-1)
+
+    def reward_maps(state: GridTrainState):
+        C = env.num_cells
+        obs_rep = jnp.repeat(all_obs, NUM_ACTIONS, axis=0)
+        act_rep = jnp.tile(jnp.eye(NUM_ACTIONS), (C, 1))
+        irl = rewards_lib.gail_reward(gail_logit, state.disc.gail_params, obs_rep, act_rep)
+        return {"irl": irl.reshape(C, NUM_ACTIONS), "l2": l2_map,
+                "tdil": tdil_map(state.disc.td_target_params)}
+
+    def td_probs(td_params):
+        return jax.vmap(lambda x: jax.nn.sigmoid(td_logit(
+            td_params, jnp.broadcast_to(x, all_obs.shape), all_obs)))(all_obs)
+
+    return GridTrainer(env=env, agent_cfg=cfg, expert=expert, l2_map=l2_map, init=init,
+                       prefill=prefill, train_chunk=train_chunk, policy_probs=policy_probs,
+                       reward_maps=reward_maps, td_probs=td_probs)
+
+
+# Running several methods at once ---------------------------------------------------------
+class RunResult(NamedTuple):
+    """Results of `train_methods`: leading axes [methods, seeds] on every array."""
+
+    methods: tuple[str, ...]
+    state: GridTrainState
+    metrics: dict            # name -> [M, S, iterations]
+    wall_s: float            # training wall time (compile included)
+
+
+def stacked_hparams(cfg: AgentConfig) -> dict[str, jax.Array]:
+    """hparams with leading axes [methods, seeds]."""
+    per = [method_hparams(cfg, m) for m in cfg.methods]
+    return {k: jnp.broadcast_to(jnp.stack([p[k] for p in per])[:, None], (len(per), cfg.seeds))
+            for k in per[0]}
+
+
+def run_keys(seed: int, n: int) -> jax.Array:
+    """n typed PRNG keys of the 'rbg' implementation (cheap to compile on CPU, unlike the
+    default threefry, whose unrolled hash dominates the compile time of small programs)."""
+    return jax.random.split(jax.random.key(seed, impl="rbg"), n)
+
+
+def train_methods(trainer: GridTrainer, log: Callable[[str], None] | None = None) -> RunResult:
+    """Trains every method of the config for `seeds` seeds, all in one vmapped program.
+
+    Seeds are shared across methods (seed s of every method starts from the same networks
+    and the same key stream)."""
+    import time
+
+    cfg = trainer.agent_cfg
+    M, S = len(cfg.methods), cfg.seeds
+    t0 = time.perf_counter()
+    hparams = stacked_hparams(cfg)                                     # leaves [M, S]
+
+    def start(keys):
+        # init once per seed (every method of a seed starts from the same networks), then
+        # give each method its own copy and weights, and prefill the buffers
+        state = jax.vmap(trainer.init)(keys, jax.tree_util.tree_map(lambda x: x[0], hparams))
+        state = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[None], (M, *x.shape)), state)
+        return jax.vmap(jax.vmap(trainer.prefill))(state.replace(hparams=hparams))
+
+    state = jax.jit(start)(run_keys(cfg.seed, S))
+    chunk = jax.jit(jax.vmap(jax.vmap(trainer.train_chunk)), donate_argnums=0)
+    chunks = []
+    for c in range(cfg.iterations // cfg.chunk_iterations):
+        state, m = chunk(state)
+        chunks.append(m)
+        if log is not None:
+            steps = np.asarray(m["steps_to_goal"])[..., -1].mean(axis=1)
+            log(f"chunk {c + 1}/{cfg.iterations // cfg.chunk_iterations}  "
+                f"{time.perf_counter() - t0:5.1f}s  steps to goal: "
+                + "  ".join(f"{n}={s:.0f}" for n, s in zip(cfg.methods, steps)))
+    metrics = {k: np.concatenate([np.asarray(m[k]) for m in chunks], axis=-1) for k in chunks[0]}
+    jax.block_until_ready(state)
+    return RunResult(methods=cfg.methods, state=state, metrics=metrics,
+                     wall_s=time.perf_counter() - t0)
+
+
+def select(result: RunResult, method: str, seed: int = 0) -> GridTrainState:
+    """The train state of one (method, seed) of a `RunResult`."""
+    m = result.methods.index(method)
+    return jax.tree_util.tree_map(lambda x: x[m, seed], result.state)
+
+
+# Measurements ----------------------------------------------------------------------------
+def greedy_steps(trainer: GridTrainer, actor_params, start=None) -> int:
+    """Steps of the greedy (argmax) policy from `start` (default bottom-left) to the goal."""
+    greedy = jnp.argmax(trainer.policy_probs(actor_params), axis=-1)
+    return int(trainer.env.greedy_rollout(greedy, start)[1])
+
+
+def td_accuracy(trainer: GridTrainer, td_params) -> dict[str, float]:
+    """Accuracy (threshold 0.5) of D(s_i, s_j) against the exact one-step reachability.
+
+    `all_pairs`: every ordered cell pair; `expert_proximity`: the pairs (s, s^e) of any cell
+    s and an expert state s^e (s^e_0 included), the pairs that decide expert proximity;
+    plus the accuracies on the reachable and unreachable pairs alone."""
+    reach = reachability(trainer.env.cfg)
+    pred = np.asarray(trainer.td_probs(td_params)) > 0.5
+    demo = trainer.env.expert_demo()
+    expert_cells = np.unique(np.concatenate([demo.cells, demo.next_cells]))
+    ok = pred == reach
+    return {"all_pairs": float(ok.mean()),
+            "expert_proximity": float(ok[:, expert_cells].mean()),
+            "reachable_pairs": float(ok[reach].mean()),
+            "unreachable_pairs": float(ok[~reach].mean())}
+
+
+def reward_contrast(trainer: GridTrainer, r_map) -> dict[str, float]:
+    """Mean reward of arriving in cells one move from the expert path (`proximity`) and in
+    cells beside the path but behind a wall (`behind_wall`), from a per-cell map [C]."""
+    sets = proximity_sets(trainer.env.cfg, trainer.env.expert_demo().path_cells)
+    r = np.asarray(r_map, float)
+    return {"proximity": float(r[sets["proximity"]].mean()),
+            "behind_wall": float(r[sets["behind_wall"]].mean())}
+
+
+def greedy_success(trainer: GridTrainer, actor_params) -> float:
+    """Fraction of start cells from which the greedy policy reaches the goal within the horizon."""
+    env = trainer.env
+    greedy = jnp.argmax(trainer.policy_probs(actor_params), axis=-1)
+    steps = jax.vmap(lambda s: env.greedy_rollout(greedy, s)[1])(jnp.arange(env.num_cells))
+    return float(jnp.mean(steps < env.cfg.horizon))
+
+
+def td_ablation(grid_cfg: GridConfig, cfg: AgentConfig, alphas=(0.9, 0.99), steps: int = 600,
+                seed: int = 0) -> dict[str, float]:
+    """D trained on uniform random transitions (every (cell, move) equally likely), with and
+    without hard negatives, for several alpha: accuracy on all cell pairs after `steps`.
+
+    Shows why the grid runs use `hard_negatives=False`: reversed moves are valid moves here."""
+    env = GridWorld(grid_cfg)
+    reach = jnp.asarray(reachability(grid_cfg))
+    all_obs = env.all_obs()
+    net, opt = PairDiscriminator(cfg.disc_hidden_sizes), adam(cfg.disc_lr)
+    logit = lambda p, x, y: net.apply(p, x, y)
+    out = {}
+    for hard in (False, True):
+        def run(alpha, key):
+            k_init, k_data = jax.random.split(key)
+            params = net.init(k_init, all_obs[:1], all_obs[:1])
+
+            def step(carry, k):
+                params, opt_state = carry
+                k_cell, k_move = jax.random.split(k)
+                cell = jax.random.randint(k_cell, (cfg.batch_size,), 0, env.num_cells)
+                move = jax.random.randint(k_move, (cfg.batch_size,), 0, NUM_ACTIONS)
+                obs, nxt = env.observe(cell), env.observe(env.move(cell, move))
+                params, opt_state, _, _ = grad_step(
+                    lambda p: disc_lib.td_loss(logit, p, obs, nxt, alpha, hard), params, opt_state, opt)
+                return (params, opt_state), None
+
+            (params, _), _ = jax.lax.scan(step, (params, opt.init(params)),
+                                          jax.random.split(k_data, steps))
+            probs = jax.vmap(lambda x: jax.nn.sigmoid(logit(
+                params, jnp.broadcast_to(x, all_obs.shape), all_obs)))(all_obs)
+            return jnp.mean((probs > 0.5) == reach), jnp.mean(((probs > 0.5) == reach)[reach])
+
+        accs, acc_reach = jax.jit(jax.vmap(run, in_axes=(0, None)))(
+            jnp.asarray(alphas, jnp.float32), jax.random.key(seed))
+        for a, acc, ar in zip(alphas, np.asarray(accs), np.asarray(acc_reach)):
+            tag = f"alpha={a}, hard_negatives={hard}"
+            out[tag] = {"all_pairs": float(acc), "reachable_pairs": float(ar)}
+    return out
+
+
+def summarize(trainer: GridTrainer, result: RunResult) -> dict:
+    """The measured numbers of a run, as plain Python (the CLI's summary.json)."""
+    cfg, env = trainer.agent_cfg, trainer.env
+    H = env.cfg.horizon
+    curves = result.metrics["steps_to_goal"]                              # [M, S, T]
+    out = {"methods": {}, "shortest_path_from_start": int(len(
+        env_lib.shortest_path(env.cfg, env.cfg.eval_start)[1]))}
+    for mi, name in enumerate(result.methods):
+        per_seed = []
+        for s in range(cfg.seeds):
+            st = select(result, name, s)
+            c = curves[mi, s]
+            arrived = np.flatnonzero(c < H)
+            per_seed.append({
+                "final_steps_to_goal": greedy_steps(trainer, st.sac.actor_params),
+                "first_arrival_iteration": int(arrived[0]) + 1 if arrived.size else None,
+                "mean_steps_last_10pct": float(c[-max(1, len(c) // 10):].mean()),
+                "greedy_success_all_starts": greedy_success(trainer, st.sac.actor_params),
+                "td_accuracy": td_accuracy(trainer, st.disc.td_params),
+                "td_target_accuracy": td_accuracy(trainer, st.disc.td_target_params),
+                "alpha": float(jnp.exp(st.sac.log_alpha)),
+            })
+        maps = trainer.reward_maps(select(result, name, 0))
+        out["methods"][name] = {
+            "seeds": per_seed,
+            "final_steps_to_goal": [p["final_steps_to_goal"] for p in per_seed],
+            "reward_tdil_proximity_vs_behind_wall": reward_contrast(trainer, maps["tdil"]),
+        }
+    out["reward_l2_proximity_vs_behind_wall"] = reward_contrast(trainer, trainer.l2_map)
+    return out
