@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from tdil_jax.checkpoint import atomic_path
 
 
 def _mj_model(env):
@@ -41,19 +41,9 @@ def write_mp4(path: str | Path, frames: np.ndarray, fps: float) -> Path:
     """Writes frames to an MP4 atomically (temp file + rename)."""
     import imageio.v2 as imageio
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".mp4")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".mp4") as tmp:
         imageio.mimwrite(tmp, list(frames), fps=fps, macro_block_size=1)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return Path(path)
 
 
 def video_stride(env_dt: float, max_fps: float = 60.0) -> tuple[int, float]:
