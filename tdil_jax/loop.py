@@ -128,12 +128,19 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
             row = {"env_steps": steps, "grad_steps": int(state.grad_steps),
                    "time_s": time.time() - t_start, **{k: float(v) for k, v in metrics.items()}}
             bad = [k for k, v in metrics.items() if k != "train/return" and not np.isfinite(v)]
+            if not bool(_params_finite(state.sac)):  # one flag per chunk, reduced on device
+                bad.append("SAC parameters")
             if bad:
                 logger.write(steps, row)
                 logger.close()
+                good = ckpt.latest_step()
+                where = (f"the last good checkpoint (env step {good}) under {ckpt.directory} is intact"
+                         if good is not None else "no checkpoint had been written yet")
+                for m in (ckpt, policies, *best.values()):
+                    m.close()
                 raise FloatingPointError(
-                    f"non-finite {', '.join(bad)} in chunk {c} (env step {steps}); the last good "
-                    f"checkpoint under {ckpt.directory} is intact: lower the learning rates or check the demo")
+                    f"non-finite {', '.join(bad)} in chunk {c} (env step {steps}); {where}: "
+                    f"lower the learning rates or check the demo")
             last = c == cfg.num_chunks - 1 or (deadline_s is not None and time.time() - t_start > deadline_s)
             postfix = {}
             if (c + 1) % evals_every == 0 or last or c == chunk0:
@@ -200,6 +207,16 @@ def summary_returns(selection: dict) -> dict:
             "oracle_env_steps": selection.get("oracle", {}).get("env_steps"),
             "blind_env_steps": selection.get("blind", {}).get("env_steps"),
             "blind_decrease_ratio": ratio}
+
+
+@jax.jit
+def _params_finite(tree):
+    """True when every floating-point leaf of `tree` is finite (one scalar, computed on device)."""
+    import jax.numpy as jnp
+
+    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)
+              if jnp.issubdtype(jnp.result_type(x), jnp.inexact)]
+    return jnp.all(jnp.stack(leaves)) if leaves else jnp.asarray(True)
 
 
 def _chunks_done(cfg, env_steps: int) -> int:
