@@ -105,7 +105,7 @@ class TDIL:
         def loss(p):
             return disc_lib.td_loss(self.logit, p, agent.obs, agent.next_obs, hp["alpha_pos"],
                                     self.cfg.hard_negatives)
-        params, opt, _, m = grad_step(lambda p: loss(p), t.disc_params, t.disc_opt_state, self.td_opt)
+        params, opt, _, m = grad_step(loss, t.disc_params, t.disc_opt_state, self.td_opt)
         target = disc_lib.target_update(params, t.disc_target_params, hp["disc_tau"])
         return t.replace(disc_params=params, disc_opt_state=opt, disc_target_params=target), m
 
@@ -113,7 +113,7 @@ class TDIL:
         def loss(p):
             return disc_lib.gail_loss(self.gail_logit, p, expert.obs, expert.action, agent.obs,
                                       agent.action)
-        params, opt, _, m = grad_step(lambda p: loss(p), t.gail_params, t.gail_opt_state, self.gail_opt)
+        params, opt, _, m = grad_step(loss, t.gail_params, t.gail_opt_state, self.gail_opt)
         return t.replace(gail_params=params, gail_opt_state=opt), m
 
     def score(self, params_and_expert, next_obs):
