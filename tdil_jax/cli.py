@@ -54,12 +54,21 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
 
 
 def check_writable(out: Path) -> None:
+    """Creates `out` and probes it; call it only after every other check has passed. On failure,
+    the directories it created are removed again, so a refused run leaves nothing behind."""
+    out = Path(out)
+    created = [d for d in (out, *out.parents) if not d.exists()]
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write_test"
         probe.write_text("")
         probe.unlink()
     except OSError as e:
+        for d in created:  # deepest first; only the (empty) directories made here
+            try:
+                d.rmdir()
+            except OSError:
+                pass
         raise UsageError(f"output directory {str(out)!r} cannot be written ({e.strerror}); "
                          f"pass --out with a writable path") from None
 
@@ -80,6 +89,13 @@ def main_guard(fn: Callable[[], int | None], debug: bool) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def quiet_library_warnings() -> None:
+    """Hides brax's maintenance notice, so a refused run's stderr is its one error line."""
+    import warnings
+
+    warnings.filterwarnings("ignore", message="Brax System", category=UserWarning)
 
 
 def wants_debug(argv) -> bool:

@@ -129,6 +129,11 @@ def _validate(c: Config) -> None:
         need(isinstance(v, int) and not isinstance(v, bool) and v > 0, name,
              "must be a positive integer")
     need(isinstance(c.warmup_steps, int) and c.warmup_steps >= 0, "warmup_steps", "must be >= 0")
+    for f in dataclasses.fields(c):  # NaN / inf never make sense (and would crash the checks below)
+        v = getattr(c, f.name)
+        if isinstance(v, float) or f.type in (float, "float"):
+            need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v), f.name,
+                 "must be a finite number")
     need(c.updates_per_env_step > 0, "updates_per_env_step", "must be > 0")
     g = c.updates_per_env_step * c.num_envs
     need(abs(g - round(g)) < 1e-9 and round(g) >= 1, "updates_per_env_step",
@@ -217,7 +222,7 @@ def coerce(name: str, value: Any) -> Any:
         if not isinstance(value, (list, tuple)):
             raise TypeError
         return tuple(int(v) for v in value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         tname = getattr(t, "__name__", str(t))
         raise ConfigError(f"config field '{name}': {value!r} is not a valid {tname}") from None
 

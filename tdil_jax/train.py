@@ -28,7 +28,8 @@ def load_demo(cfg):
     """The demo named by cfg.demo (or shipped for cfg.env), checked against the env's sizes."""
     env = make_env(cfg.env)
     b = BatchedEnv(env, 1, cfg.episode_length)
-    demo = demos.load(cfg.demo or cfg.env, cfg.num_demos, obs_size=b.obs_size, action_size=b.action_size)
+    demo = demos.load(cfg.demo or cfg.env, cfg.num_demos, obs_size=b.obs_size, action_size=b.action_size,
+                      env=cfg.env)
     return env, demo
 
 
@@ -80,6 +81,8 @@ def main(argv=None) -> int:
     p.add_argument("--distributed", action="store_true",
                    help="call jax.distributed.initialize() first (multi-process / SLURM launches)")
     args = p.parse_args(argv)
+    if not args.debug:
+        cli.quiet_library_warnings()
     return cli.main_guard(lambda: _main(args), args.debug)
 
 

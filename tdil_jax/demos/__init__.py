@@ -182,7 +182,9 @@ def _cast(chk: _Checker, key: str, value: Any) -> np.ndarray:
     if kind == "float":
         ok = dt.kind in "biuf"
     elif kind == "int":
-        ok = dt.kind in "iu" or (dt.kind == "f" and bool(np.all(np.mod(arr, 1) == 0)))
+        with np.errstate(invalid="ignore", over="ignore"):  # whole numbers a float64 holds exactly; no NaN/inf
+            ok = dt.kind in "iu" or (dt.kind == "f" and bool(np.all(np.isfinite(arr) & (np.abs(arr) < 2.0**53)
+                                                                    & (np.mod(arr, 1) == 0))))
     else:  # bool
         ok = dt.kind == "b" or (dt.kind in "iu" and bool(np.all((arr == 0) | (arr == 1))))
     chk.check(ok, f"key {key!r} has dtype {dt}, expected {np.dtype(_DTYPES[kind])}")
@@ -505,6 +507,7 @@ def load(
     *,
     obs_size: int | None = None,
     action_size: int | None = None,
+    env: str | None = None,
 ) -> Demo:
     """Loads and validates a demo; returns its first ``num_demos`` episodes.
 
@@ -515,6 +518,8 @@ def load(
       num_demos: number of episodes to return, from the first one.
       obs_size: if given, the demo's observation size must equal it.
       action_size: if given, the demo's action size must equal it.
+      env: if given, the env the demo is loaded for; error messages name it
+        (otherwise the env is taken from the metadata or the file name).
 
     Returns:
       The selected episodes as a :class:`Demo`; ``metadata`` is the JSON
@@ -531,7 +536,7 @@ def load(
         raise DemoError(f"demo {p}: is a directory; pass the path of a .npz demo file")
     if found is not None:
         npz_path = _npz_path(found) if found.suffix == ".json" else found
-        return _load_file(npz_path, arg, num_demos, obs_size, action_size)
+        return _load_file(npz_path, arg, num_demos, obs_size, action_size, env=env)
     if not isinstance(path_or_env, str) or _looks_like_path(arg):
         raise DemoError(
             f"demo {p}: file does not exist; check the path or make one with "
@@ -549,8 +554,8 @@ def load(
         json_res = root / f"{name}.json"
         if json_res.is_file():
             with importlib.resources.as_file(json_res) as jp:
-                return _load_file(pathlib.Path(npz_path), name, num_demos, obs_size, action_size, jp)
-        return _load_file(pathlib.Path(npz_path), name, num_demos, obs_size, action_size, None)
+                return _load_file(pathlib.Path(npz_path), name, num_demos, obs_size, action_size, jp, env=env)
+        return _load_file(pathlib.Path(npz_path), name, num_demos, obs_size, action_size, None, env=env)
 
 
 _NO_JSON = object()
@@ -563,6 +568,7 @@ def _load_file(
     obs_size: int | None,
     action_size: int | None,
     json_path: Any = _NO_JSON,
+    env: str | None = None,
 ) -> Demo:
     if json_path is _NO_JSON:
         json_path = npz_path.with_suffix(".json")
@@ -576,6 +582,8 @@ def _load_file(
         chk.check(isinstance(metadata, dict), f"metadata {json_path} is not a JSON object")
         if isinstance(metadata.get("env"), str):
             chk = _Checker(str(npz_path), metadata["env"])
+    if env is not None:
+        chk = _Checker(str(npz_path), env)
     raw = _read_npz(chk, npz_path)
     arrays = _validate(chk, raw, metadata, obs_size, action_size)
     e = int(arrays["episode_length"].shape[0])
