@@ -143,7 +143,7 @@ def _validate(c: Config) -> None:
     need(c.eval_every % c.chunk_env_steps == 0, "eval_every",
          f"must be a multiple of chunk_env_steps ({c.chunk_env_steps})")
     need(c.batch_size <= c.buffer_size, "batch_size", "must not exceed buffer_size")
-    need(c.warmup_steps >= c.batch_size or c.warmup_steps >= c.num_envs, "warmup_steps",
+    need(c.warmup_steps >= c.batch_size, "warmup_steps",
          "must be at least batch_size so the first batch samples real data")
     need(0.0 <= c.gamma < 1.0, "gamma", "must lie in [0, 1)")
     for name in ("actor_lr", "critic_lr", "alpha_lr", "disc_lr", "gail_lr", "init_alpha"):
