@@ -53,3 +53,34 @@ def test_sigkill_after_first_checkpoint_then_resume(tmp_path, point_demo_path):
     assert s1 == s2 == 3128 and a.keys() == b.keys()
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_sigkill_during_checkpoint_write_keeps_previous(tmp_path, point_demo_path):
+    """Polls the checkpoint folder and SIGKILLs the CLI the moment an unfinished (temporary)
+    checkpoint folder appears: the previous checkpoint must still load, and resume finishes."""
+    run = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, *ARGS, "--demo", str(point_demo_path), "--out", str(run)],
+                         env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    d, partial, t0 = run / "checkpoints", None, time.time()
+    try:
+        while p.poll() is None and time.time() - t0 < 240:
+            names = os.listdir(d) if d.is_dir() else []
+            tmp = [n for n in names if not n.isdigit()]
+            if tmp and any(n.isdigit() for n in names):
+                partial = tmp
+                os.kill(p.pid, signal.SIGKILL)
+                break
+            time.sleep(0.0005)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        p.wait()
+    assert partial and any("tmp" in n for n in partial), f"no checkpoint caught mid-write: {partial}"
+    step, leaves = last_leaves(run)
+    assert step is not None and step < 3128 and leaves
+    ck = Checkpointer(d, keep=None)
+    assert ck.all_steps() == finished_steps(run)
+    r = subprocess.run([sys.executable, "-m", "tdil_jax.train", "--resume", str(run), "--quiet"],
+                       env=ENV, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert finished_steps(run)[-1] == 3128

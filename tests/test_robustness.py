@@ -344,3 +344,37 @@ def test_cli_process_stderr_is_one_line(tmp_path, point_demo_path):
     assert p.returncode == 2, p.stderr
     assert p.stderr.strip().splitlines() == [p.stderr.strip()] and "obs_size" in p.stderr, p.stderr
     assert not out.exists()
+
+
+# ------------------------------------------------------------------ the expert CLI
+
+@pytest.mark.parametrize("argv,words", [
+    (["--env", "hoper"], ["hoper", "known"]),
+    (["--env", "point", "--steps", "0"], ["total_env_steps", "positive"]),
+    (["--env", "point", "--num-envs", "-1"], ["num_envs", "positive"]),
+    (["--env", "point", "--set", "buffer_size=0"], ["buffer_size", "positive"]),
+    (["--env", "point", "--set", "nonsense=1"], ["unknown config field", "nonsense"]),
+    (["--env", "point", "--set", "gamma=high"], ["gamma", "not a valid float"]),
+    (["--env", "point", "--collect", "-2"], ["collect"]),
+])
+def test_expert_bad_flags_refused(capsys, out, argv, words):
+    from tdil_jax import expert
+
+    rc = expert.main([*argv, "--quiet", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("error: "), err
+    assert all(w.lower() in err[0].lower() for w in words), err
+    assert not out.exists()
+
+
+def test_expert_resume_of_a_tdil_run_refused(capsys, tmp_path):
+    from tdil_jax import expert
+
+    run = tmp_path / "tdil_run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"algo": "tdil", "config": {"env": "point"}}))
+    before = sorted(p.name for p in run.rglob("*"))
+    rc = expert.main(["--resume", str(run), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "'tdil'" in err[0] and "not by this command" in err[0], err
+    assert sorted(p.name for p in run.rglob("*")) == before
