@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 VARIANTS = ("tdil+bc", "tdil+irl", "tdil")
+ALGOS = ("tdil", "bc", "gail", "pwil")
 
 
 class ConfigError(ValueError):
@@ -62,6 +63,9 @@ class Config:
     target_entropy_scale: float = _f(1.0, "target entropy = -scale * action size")
     bootstrap_terminal: bool = _f(
         False, "if true, bootstrap through terminations (the reference code's done=0)", static=True)
+    # --- imitation algorithm ----------------------------------------------------------------
+    algo: str = _f("tdil", "tdil (variants below) | bc | gail | pwil (baselines, tdil_jax/baselines/)",
+                   static=True)
     # --- TDIL (SPEC §1-5, §7) ------------------------------------------------------------
     variant: str = _f("tdil+bc", "tdil+bc (beta=0, BC) | tdil+irl (beta=0.9, no BC) | tdil (no BC)",
                       static=True)
@@ -79,6 +83,9 @@ class Config:
     actor_filter: float = _f(10.0, "actor trains on agent states whose reward < filter x expert mean")
     expert_critic_step: bool = _f(True, "second critic step on the expert batch (SPEC §7)", static=True)
     reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.rewards)", static=True)
+    # --- PWIL baseline (Dadashi et al. 2021) -----------------------------------------------
+    pwil_scale: float = _f(5.0, "PWIL reward r = scale * exp(-sharpness * T * cost / sqrt(dim))")
+    pwil_sharpness: float = _f(5.0, "PWIL reward sharpness (beta in the PWIL paper)")
 
     def __post_init__(self):
         _validate(self)
@@ -100,6 +107,11 @@ class Config:
     @property
     def warmup_iterations(self) -> int:
         return math.ceil(self.warmup_steps / self.num_envs)
+
+    @property
+    def method(self) -> str:
+        """The name a run is known by: the TDIL variant, or the baseline's name."""
+        return self.variant if self.algo == "tdil" else self.algo
 
     @property
     def effective_beta(self) -> float:
@@ -153,7 +165,10 @@ def _validate(c: Config) -> None:
     need(0.0 < c.alpha_pos < 1.0, "alpha_pos", "alpha must lie in (0, 1), e.g. 0.99")
     need(c.beta == -1.0 or 0.0 <= c.beta <= 1.0, "beta", "beta must lie in [0, 1] (or -1 for the variant default)")
     need(c.bc_weight == -1.0 or c.bc_weight >= 0.0, "bc_weight", "must be >= 0 (or -1 for the variant default)")
+    need(c.algo in ALGOS, "algo", f"unknown algorithm; known: {', '.join(ALGOS)}")
     need(c.variant in VARIANTS, "variant", f"unknown variant; known: {', '.join(VARIANTS)}")
+    need(c.pwil_scale > 0, "pwil_scale", "must be > 0")
+    need(c.pwil_sharpness > 0, "pwil_sharpness", "must be > 0")
     need(1 <= c.num_demos <= 3, "num_demos", "must be 1, 2 or 3")
     need(c.actor_filter > 0, "actor_filter", "must be > 0")
     need(c.reward_path in ("faithful", "split", "split_bf16"), "reward_path",

@@ -21,6 +21,7 @@ import numpy as np
 
 from tdil_jax import cli
 from tdil_jax.checkpoint import Checkpointer, write_json
+from tdil_jax.config import VARIANTS
 from tdil_jax.envs import BatchedEnv, make_env
 from tdil_jax.networks import PairDiscriminator
 from tdil_jax.rollout import make_evaluator, rollout_sim_states
@@ -33,6 +34,10 @@ def load_selected(run_dir: Path, which: str, cfg, obs_size: int, action_size: in
     """The params saved for `which` (actor, and the discriminator for TDIL runs) and their step."""
     if which not in WHICH:
         raise cli.UsageError(f"--which {which!r}: choose one of {', '.join(WHICH)}")
+    algo = json.loads((run_dir / "config.json").read_text()).get("algo")
+    if which == "blind" and algo not in VARIANTS:
+        raise cli.UsageError(f"--which blind: the {algo!r} run in {str(run_dir)!r} has no blind selection "
+                             f"(it scores policies with TDIL's discriminator); use --which last or oracle")
     d = run_dir / f"best_{which}"
     ckpt = Checkpointer(d, keep=1)
     step = ckpt.latest_step()
@@ -40,8 +45,7 @@ def load_selected(run_dir: Path, which: str, cfg, obs_size: int, action_size: in
         raise cli.UsageError(f"no '{which}' policy under {str(run_dir)!r} (the run has not evaluated yet)")
     sac = SAC(cfg, obs_size, action_size)
     like = {"actor": sac.init(jax.random.PRNGKey(0)).actor_params}
-    algo = json.loads((run_dir / "config.json").read_text()).get("algo")
-    if algo != "sac-expert":  # TDIL runs keep the discriminator that scored the policy
+    if algo in VARIANTS:  # TDIL runs keep the discriminator that scored the policy
         z = jnp.zeros((1, obs_size))
         like["disc"] = PairDiscriminator(tuple(cfg.disc_hidden_sizes)).init(jax.random.PRNGKey(0), z, z)
     return sac, ckpt.restore(step, like), step

@@ -21,27 +21,38 @@ def sim_state(inner) -> tuple[jax.Array, jax.Array]:
     return ps.q, ps.qd
 
 
-def env_step_insert(benv: BatchedEnv, act_fn, actor_params, env_state, buf, key):
-    """Acts with `act_fn(params, obs, key)` in every env, steps, inserts the transitions.
+def make_env_step(benv: BatchedEnv, act_fn, on_transition: Optional[Callable] = None):
+    """One step of every env with `act_fn(params, obs, key)`, then the replay insert.
 
-    Returns (env_state, buffer, transition, info)."""
-    k_act, k_env = jax.random.split(key)
-    action = act_fn(actor_params, env_state.obs, k_act)
-    env_state, tr, info = benv.step(env_state, action, k_env)
-    return env_state, buffer_lib.insert(buf, tr), tr, info
+    `on_transition(extra, transition, hparams) -> (extra, transition)` if given runs between
+    the step and the insert: learners whose reward is computed online (PWIL) write it into
+    the transition there, so the buffer never holds the environment's reward for them.
+    Returns step(actor_params, env_state, buf, extra, hparams, key)
+        -> (env_state, buf, extra, transition, info)."""
+
+    def step(actor_params, env_state, buf, extra, hparams, key):
+        k_act, k_env = jax.random.split(key)
+        action = act_fn(actor_params, env_state.obs, k_act)
+        env_state, tr, info = benv.step(env_state, action, k_env)
+        if on_transition is not None:
+            extra, tr = on_transition(extra, tr, hparams)
+        return env_state, buffer_lib.insert(buf, tr), extra, tr, info
+
+    return step
 
 
-def make_prefill(benv: BatchedEnv, act_fn, iterations: int):
-    """A scan of `iterations` env steps with `act_fn` (no updates): the warm-up."""
+def make_prefill(env_step, iterations: int):
+    """A scan of `iterations` steps of `env_step` (see `make_env_step`), no updates: the warm-up."""
 
-    def prefill(actor_params, env_state, buf, key):
+    def prefill(actor_params, env_state, buf, extra, hparams, key):
         def body(carry, k):
-            env_state, buf = carry
-            env_state, buf, _, info = env_step_insert(benv, act_fn, actor_params, env_state, buf, k)
-            return (env_state, buf), info
+            env_state, buf, extra = carry
+            env_state, buf, extra, _, info = env_step(actor_params, env_state, buf, extra, hparams, k)
+            return (env_state, buf, extra), info
 
-        (env_state, buf), _ = jax.lax.scan(body, (env_state, buf), jax.random.split(key, iterations))
-        return env_state, buf
+        (env_state, buf, extra), _ = jax.lax.scan(body, (env_state, buf, extra),
+                                                  jax.random.split(key, iterations))
+        return env_state, buf, extra
 
     return prefill
 

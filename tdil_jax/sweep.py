@@ -34,7 +34,8 @@ from tdil_jax.config import Config, ConfigError
 
 # config field -> key in state.hparams
 HPARAM_FIELDS = {"gamma": "gamma", "tau": "tau", "disc_tau": "disc_tau", "alpha_pos": "alpha_pos",
-                 "beta": "beta", "bc_weight": "bc_weight", "actor_filter": "actor_filter"}
+                 "beta": "beta", "bc_weight": "bc_weight", "actor_filter": "actor_filter",
+                 "pwil_scale": "pwil_scale", "pwil_sharpness": "pwil_sharpness"}
 # config field -> (attribute path of an inject_hyperparams optimiser state)
 LR_FIELDS = {"actor_lr": ("sac", "actor_opt_state"), "critic_lr": ("sac", "critic_opt_state"),
              "alpha_lr": ("sac", "alpha_opt_state"), "disc_lr": ("extra", "disc_opt_state"),
@@ -130,7 +131,7 @@ def sweep_config(cfg: Config, field: str, values: Sequence[float]) -> Config:
     check_sweepable(field)
     for v in values:
         dataclasses.replace(cfg, **{field: float(v)})  # validates the value (ConfigError)
-    if field == "gail_lr" and cfg.effective_beta <= 0:
+    if field == "gail_lr" and cfg.algo == "tdil" and cfg.effective_beta <= 0:
         raise ConfigError("cannot sweep 'gail_lr' with beta = 0: there is no GAIL discriminator; "
                           "set --beta > 0 or --variant tdil+irl")
     if field in _SWITCH_FIELDS:
@@ -273,7 +274,8 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
     from tdil_jax.checkpoint import Checkpointer, write_json
     from tdil_jax.logger import MetricsLogger, Progress, plot_curves
     from tdil_jax.loop import BLIND_KEY, FORMAT_VERSION, RunDirError, eval_key
-    from tdil_jax.tdil import eval_metrics, make_tdil_trainer
+    from tdil_jax.algorithms import make_trainer
+    from tdil_jax.tdil import eval_metrics
     from tdil_jax.train import load_demo
 
     if not isinstance(seeds, int) or seeds < 1:
@@ -298,11 +300,11 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
     run_ids = [proc * R + i for i in range(R)]
     env, demo = env_and_demo or load_demo(cfg)
     demo_return = float(np.mean(demo.episode_return))
-    trainer = make_tdil_trainer(cfg, demo, env)
+    trainer = make_trainer(cfg, demo, env)
     bt = make_batched(trainer, R)
     runs = [{"run": run_ids[i], "seed_index": i % seeds, "value": values[i // seeds]} for i in range(R)]
     write_json(out / "config.json", {"format_version": FORMAT_VERSION, "config": cfg.to_dict(),
-                                     "algo": cfg.variant, "demo_return": demo_return,
+                                     "algo": cfg.method, "demo_return": demo_return,
                                      "demo": cfg.demo or f"shipped:{cfg.env}", "seeds": seeds,
                                      "sweep": None if field is None else {"field": field, "values": values},
                                      "runs": runs})
@@ -377,7 +379,7 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
     wall = time.time() - t_start
     ev_rows = [r for r in rows if "eval/return" in r]
     table = summarize(ev_rows, runs, demo_return, field)
-    results = {"env": cfg.env, "variant": cfg.variant, "demo_return": demo_return, "seeds": seeds,
+    results = {"env": cfg.env, "variant": cfg.method, "algo": cfg.algo, "demo_return": demo_return, "seeds": seeds,
                "sweep_field": field, "values": values, "num_runs": R, "env_steps": steps,
                "wall_clock_s": wall, "compile_s": compile_s,
                "devices": [str(d) for d in (jax.local_devices() if devices is None else devices)],

@@ -21,18 +21,10 @@ from tdil_jax import buffer as buffer_lib
 from tdil_jax import discriminator as disc_lib
 from tdil_jax import rewards as rewards_lib
 from tdil_jax.networks import PairDiscriminator
-from tdil_jax.rollout import env_step_insert, make_evaluator
+from tdil_jax.rollout import make_evaluator
 from tdil_jax.sac import adam, grad_step
-from tdil_jax.trainer import Trainer, TrainState, init_base, make_base, prefill_fn, reduce_chunk_metrics
-from tdil_jax.types import Transition
-
-
-@struct.dataclass
-class ExpertData:
-    obs: jax.Array          # [N, obs]
-    action: jax.Array       # [N, act]
-    next_obs: jax.Array     # [N, obs]   s^e_1..s^e_T: also the reward's reference set
-    terminated: jax.Array   # [N] bool
+from tdil_jax.trainer import Trainer, TrainState, build_trainer, make_base
+from tdil_jax.types import ExpertData, expert_data, sample_expert  # noqa: F401 (re-exported)
 
 
 @struct.dataclass
@@ -43,18 +35,6 @@ class TDILState:
     gail_params: Any
     gail_opt_state: Any
     expert: ExpertData
-
-
-def expert_data(demo) -> ExpertData:
-    return ExpertData(obs=jnp.asarray(demo.obs), action=jnp.asarray(demo.action),
-                      next_obs=jnp.asarray(demo.next_obs), terminated=jnp.asarray(demo.terminated))
-
-
-def sample_expert(expert: ExpertData, key, batch_size: int) -> Transition:
-    idx = jax.random.randint(key, (batch_size,), 0, expert.obs.shape[0])
-    return Transition(obs=expert.obs[idx], action=expert.action[idx],
-                      reward=jnp.zeros((batch_size,)), next_obs=expert.next_obs[idx],
-                      terminated=expert.terminated[idx], truncated=jnp.zeros((batch_size,), bool))
 
 
 class TDIL:
@@ -124,9 +104,9 @@ class TDIL:
 
 def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
     """The TDIL trainer for `cfg` and a loaded `Demo` (validated against the env's sizes)."""
-    env, benv, sac, prefill_scan = make_base(cfg, env)
+    env, benv, sac = make_base(cfg, env)
     tdil = TDIL(cfg, benv.obs_size, benv.action_size)
-    G, B, K = cfg.updates_per_iteration, cfg.batch_size, cfg.iterations_per_chunk
+    B = cfg.batch_size
     expert0 = expert_data(demo)
 
     def one_update(carry, k):
@@ -163,25 +143,6 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
                                 "actor_filter_kept": jnp.mean(keep)})
         return (sac_state, t, buf, hp), m
 
-    def train_step(state: TrainState, _):
-        key, k_env, k_update = jax.random.split(state.key, 3)
-        env_state, buf, _, info = env_step_insert(benv, sac.act, state.sac.actor_params,
-                                                  state.env_state, state.buffer, k_env)
-        (sac_state, t, _, _), ms = jax.lax.scan(
-            one_update, (state.sac, state.extra, buf, state.hparams), jax.random.split(k_update, G))
-        state = state.replace(sac=sac_state, extra=t, buffer=buf, env_state=env_state, key=key,
-                              env_steps=state.env_steps + cfg.num_envs, grad_steps=state.grad_steps + G)
-        return state, ({k: jnp.mean(v) for k, v in ms.items()}, info)
-
-    def train_chunk(state: TrainState):
-        state, (ms, infos) = jax.lax.scan(train_step, state, None, length=K)
-        return state, reduce_chunk_metrics(ms, infos)
-
-    def init(key):
-        k_base, k_tdil = jax.random.split(key)
-        return init_base(cfg, benv, sac, k_base, extra_hparams=tdil.hparams(),
-                         extra=tdil.init(k_tdil, expert0))
-
     evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic,
                                score_fn=tdil.score)
 
@@ -191,17 +152,16 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         out["expert_score"] = jnp.sum(tdil.score((t.disc_params, t.expert.next_obs), t.expert.next_obs))
         return out
 
-    trainer = Trainer(
-        cfg=cfg, sac=sac, env=env, init=jax.jit(init),
-        prefill=jax.jit(prefill_fn(cfg, prefill_scan), donate_argnums=0),
-        train_chunk=jax.jit(train_chunk, donate_argnums=0), evaluate=jax.jit(evaluate))
-    return trainer
+    return build_trainer(cfg, env, benv, sac, one_update, init_extra=lambda k: tdil.init(k, expert0),
+                         extra_hparams=tdil.hparams(), evaluate=evaluate)
 
 
 def eval_metrics(state, ev) -> dict:
     """Relative reward (paper Eq. in appendix 'Blind model selection'): agent / expert score."""
     import numpy as np
 
+    if "expert_score" not in ev:  # learners without a transition discriminator
+        return {}
     agent = float(np.mean(ev["score"]))
     expert = float(ev["expert_score"])
     return {"eval/tdil_return": agent, "eval/expert_score": expert,

@@ -1,8 +1,9 @@
-"""Train TDIL from one expert demonstration.
+"""Train TDIL (or a baseline: --algo bc | gail | pwil) from one expert demonstration.
 
     python -m tdil_jax.train --env hopper                      # tdil+bc from the shipped demo
     python -m tdil_jax.train --env hopper --variant tdil+irl   # beta = 0.9, no BC
     python -m tdil_jax.train --env hopper --demo my_demo.npz --num-demos 2 --alpha 0.9
+    python -m tdil_jax.train --env hopper --algo pwil          # a baseline, same trainer
 
 Writes under --out: metrics.jsonl / metrics.csv / tb/, learning_curve.png, a policy
 checkpoint at each evaluation (policies/), full-state checkpoints (checkpoints/),
@@ -21,7 +22,17 @@ import numpy as np
 from tdil_jax import cli, demos, loop
 from tdil_jax.checkpoint import write_json
 from tdil_jax.envs import BatchedEnv, make_env
-from tdil_jax.tdil import eval_metrics, make_tdil_trainer
+from tdil_jax.algorithms import make_trainer
+from tdil_jax.config import VARIANTS
+from tdil_jax.tdil import eval_metrics
+
+
+PLOT_KEYS = {"tdil": ("eval/normalized_return", "eval/tdil_return", "eval/relative_reward",
+                      ("td/acc_pos", "td/acc_easy", "td/acc_hard")),
+             "bc": ("eval/normalized_return", "bc_mse"),
+             "gail": ("eval/normalized_return", "reward/agent", "gail/acc"),
+             "pwil": ("eval/normalized_return", "train/return")}
+RESUMABLE = (*VARIANTS, "bc", "gail", "pwil")
 
 
 def load_demo(cfg):
@@ -34,10 +45,11 @@ def load_demo(cfg):
 
 
 def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_demo=None):
-    """Builds the trainer, trains, writes the summary. Returns (RunResult, summary dict)."""
+    """Builds the trainer of `cfg.algo` (TDIL or a baseline), trains, writes the summary.
+    Returns (RunResult, summary dict)."""
     env, demo = env_and_demo or load_demo(cfg)
     demo_return = float(np.mean(demo.episode_return))
-    trainer = make_tdil_trainer(cfg, demo, env)
+    trainer = make_trainer(cfg, demo, env)
 
     def on_eval(state, ev):
         m = eval_metrics(state, ev)
@@ -45,12 +57,11 @@ def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_de
         return m
 
     res = loop.run(trainer, out, quiet=quiet, resume=resume, on_eval=on_eval, references={"eval/normalized_return": 1.0},
-                   plot_keys=("eval/normalized_return", "eval/tdil_return", "eval/relative_reward",
-                              ("td/acc_pos", "td/acc_easy", "td/acc_hard")),
-                   run_info={"algo": cfg.variant, "demo_return": demo_return,
+                   plot_keys=PLOT_KEYS.get(cfg.algo, ("eval/normalized_return", "train/return")),
+                   run_info={"algo": cfg.method, "demo_return": demo_return,
                              "demo": cfg.demo or f"shipped:{cfg.env}"},
                    deadline_s=deadline_s)
-    summary = {"env": cfg.env, "variant": cfg.variant, "demo_return": demo_return,
+    summary = {"env": cfg.env, "algo": cfg.algo, "variant": cfg.method, "demo_return": demo_return,
                "env_steps": int(res.state.env_steps), "wall_clock_s": res.wall_clock_s,
                **loop.summary_returns(res.selection), "device": str(jax.devices()[0].device_kind)}
     for k in ("last", "oracle", "blind"):
@@ -64,7 +75,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tdil_jax.train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     cli.add_config_args(p)
-    p.add_argument("--variant", default=None, help="tdil+bc (default) | tdil+irl | tdil")
+    p.add_argument("--algo", default=None, help="tdil (default) | bc | gail | pwil (baselines)")
+    p.add_argument("--variant", default=None, help="TDIL variant: tdil+bc (default) | tdil+irl | tdil")
     p.add_argument("--demo", default=None, help="demo .npz (default: the one shipped for --env)")
     p.add_argument("--num-demos", type=int, default=None, help="expert episodes to use (1-3)")
     p.add_argument("--alpha", type=float, default=None, help="positive-sample weight alpha in (0, 1)")
@@ -88,7 +100,9 @@ def main(argv=None) -> int:
 
 def _overrides(args) -> dict:
     """Config overrides named by the TDIL-specific flags."""
-    extra = {"variant": args.variant, "demo": args.demo, "num_demos": args.num_demos,
+    if args.variant is not None and args.algo not in (None, "tdil"):
+        raise cli.UsageError(f"--variant {args.variant} is a TDIL variant; drop it or drop --algo {args.algo}")
+    extra = {"algo": args.algo, "variant": args.variant, "demo": args.demo, "num_demos": args.num_demos,
              "alpha_pos": args.alpha, "beta": args.beta, "reward_path": args.reward_path}
     if args.no_hard_negatives:
         extra["hard_negatives"] = False
@@ -106,17 +120,21 @@ def _main(args) -> int:
         return _main_sweep(args)
     extra = _overrides(args)
     if args.resume:
-        cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=("tdil+bc", "tdil+irl", "tdil"))
+        cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=RESUMABLE)
     else:
         cfg = cli.config_from_args(args, extra)
-        out = Path(args.out or f"runs/{cfg.env}-{cfg.variant}-seed{cfg.seed}")
+        out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seed{cfg.seed}")
     env_and_demo = load_demo(cfg)  # validate the demo before anything is written or compiled
     cli.check_writable(out)
-    print(f"tdil: {cfg.variant} on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs, "
-          f"reward path {cfg.reward_path} -> {out}", file=sys.stderr)
+    path = f", reward path {cfg.reward_path}" if cfg.algo == "tdil" else ""
+    print(f"tdil: {cfg.method} on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs"
+          f"{path} -> {out}", file=sys.stderr)
     res, s = run_tdil(cfg, out, quiet=args.quiet, resume=bool(args.resume), env_and_demo=env_and_demo)
-    print(f"tdil: last return {s['last_return']:.1f}, oracle {s['oracle_return']:.1f}, blind "
-          f"{s['blind_return']:.1f} (demo {s['demo_return']:.1f}) after {s['env_steps']:,} env steps, "
+    def fmt(v):
+        return "n/a" if v is None else f"{v:.1f}"
+
+    print(f"tdil: last return {fmt(s['last_return'])}, oracle {fmt(s['oracle_return'])}, blind "
+          f"{fmt(s['blind_return'])} (demo {s['demo_return']:.1f}) after {s['env_steps']:,} env steps, "
           f"{s['wall_clock_s']:.0f} s", file=sys.stderr)
     return 0
 
@@ -135,11 +153,11 @@ def _main_sweep(args) -> int:
     if parsed is not None:
         cfg = sweep.sweep_config(cfg, *parsed)
     tag = "" if parsed is None else f"-{parsed[0]}"
-    out = Path(args.out or f"runs/{cfg.env}-{cfg.variant}-seeds{seeds}{tag}")
+    out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seeds{seeds}{tag}")
     env_and_demo = load_demo(cfg)
     cli.check_writable(out)
     n_runs = seeds * (1 if parsed is None else len(parsed[1]))
-    print(f"tdil: {cfg.variant} on {cfg.env}, {n_runs} runs ({seeds} seeds"
+    print(f"tdil: {cfg.method} on {cfg.env}, {n_runs} runs ({seeds} seeds"
           f"{'' if parsed is None else f' x {parsed[0]}=' + ','.join(f'{v:g}' for v in parsed[1])}) in one "
           f"program, {cfg.total_env_steps:,} env steps each -> {out}", file=sys.stderr)
     sweep.run_sweep(cfg, out, seeds=seeds, sweep=parsed, quiet=args.quiet, env_and_demo=env_and_demo)

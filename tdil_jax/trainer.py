@@ -9,7 +9,7 @@ G = updates_per_env_step x num_envs gradient updates (an inner scan).
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -17,7 +17,7 @@ from flax import struct
 
 from tdil_jax import buffer as buffer_lib
 from tdil_jax.envs import BatchedEnv, EnvState, make_env
-from tdil_jax.rollout import env_step_insert, make_evaluator, make_prefill
+from tdil_jax.rollout import make_env_step, make_evaluator, make_prefill
 from tdil_jax.sac import SAC, SACState
 
 
@@ -54,12 +54,11 @@ def reduce_chunk_metrics(ms: dict, infos) -> dict:
 
 
 def make_base(cfg, env=None):
-    """Static pieces shared by every trainer: env, batched env, SAC, prefill, evaluator."""
+    """Static pieces shared by every trainer: env, batched env, SAC."""
     env = make_env(cfg.env) if env is None else env
     benv = BatchedEnv(env, cfg.num_envs, cfg.episode_length)
     sac = SAC(cfg, benv.obs_size, benv.action_size)
-    prefill_scan = make_prefill(benv, sac.act, cfg.warmup_iterations)
-    return env, benv, sac, prefill_scan
+    return env, benv, sac
 
 
 def init_base(cfg, benv: BatchedEnv, sac: SAC, key, extra_hparams=None, extra=None) -> TrainState:
@@ -71,32 +70,34 @@ def init_base(cfg, benv: BatchedEnv, sac: SAC, key, extra_hparams=None, extra=No
         hparams={**SAC.hparams(cfg), **(extra_hparams or {})}, extra=extra)
 
 
-def prefill_fn(cfg, prefill_scan):
-    def prefill(state: TrainState) -> TrainState:
-        key, k_prefill = jax.random.split(state.key)
-        env_state, buf = prefill_scan(state.sac.actor_params, state.env_state, state.buffer, k_prefill)
-        return state.replace(env_state=env_state, buffer=buf, key=key,
-                             env_steps=state.env_steps + cfg.warmup_iterations * cfg.num_envs)
-    return prefill
+# update(carry, key) -> (carry, metrics), carry = (SACState, extra, buffer, hparams): one
+# gradient update of an off-policy learner; G of them follow each env step.
+UpdateFn = Callable[[tuple, jax.Array], tuple]
 
 
-def make_sac_trainer(cfg, env=None) -> Trainer:
-    """Plain SAC on the environment's ground-truth reward (used to train experts)."""
-    env, benv, sac, prefill_scan = make_base(cfg, env)
-    G, B, K = cfg.updates_per_iteration, cfg.batch_size, cfg.iterations_per_chunk
+def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
+                  init_extra: Optional[Callable] = None, extra_hparams: Optional[dict] = None,
+                  on_transition: Optional[Callable] = None,
+                  evaluate: Optional[Callable] = None) -> Trainer:
+    """The jitted functions of an off-policy learner on `benv`.
+
+    One iteration (`train_step`): step every env with the stochastic policy (through
+    `on_transition`, see `rollout.make_env_step`) and insert; then G = updates_per_iteration
+    calls of `update` in an inner scan. `train_chunk` scans K iterations, jitted once with
+    the state donated; `prefill` is the warm-up scan. `init_extra(key)` builds the
+    algorithm's own state (`TrainState.extra`); `evaluate(state, key)` defaults to plain
+    deterministic episodes."""
+    G, K = cfg.updates_per_iteration, cfg.iterations_per_chunk
+    env_step = make_env_step(benv, sac.act, on_transition)
+    warmup = make_prefill(env_step, cfg.warmup_iterations)
 
     def train_step(state: TrainState, _):
         key, k_env, k_update = jax.random.split(state.key, 3)
-        env_state, buf, _, info = env_step_insert(benv, sac.act, state.sac.actor_params,
-                                                  state.env_state, state.buffer, k_env)
-
-        def one_update(sac_state, k):
-            k_batch, k_sac = jax.random.split(k)
-            batch = buffer_lib.sample(buf, k_batch, B)          # leaves [B, ...]
-            return sac.update(sac_state, batch, k_sac, state.hparams)
-
-        sac_state, ms = jax.lax.scan(one_update, state.sac, jax.random.split(k_update, G))
-        state = state.replace(sac=sac_state, buffer=buf, env_state=env_state, key=key,
+        env_state, buf, extra, _, info = env_step(state.sac.actor_params, state.env_state, state.buffer,
+                                                  state.extra, state.hparams, k_env)
+        (sac_state, extra, _, _), ms = jax.lax.scan(
+            update, (state.sac, extra, buf, state.hparams), jax.random.split(k_update, G))
+        state = state.replace(sac=sac_state, extra=extra, buffer=buf, env_state=env_state, key=key,
                               env_steps=state.env_steps + cfg.num_envs, grad_steps=state.grad_steps + G)
         return state, ({k: jnp.mean(v) for k, v in ms.items()}, info)
 
@@ -104,14 +105,43 @@ def make_sac_trainer(cfg, env=None) -> Trainer:
         state, (ms, infos) = jax.lax.scan(train_step, state, None, length=K)
         return state, reduce_chunk_metrics(ms, infos)
 
-    evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic)
+    def prefill(state: TrainState) -> TrainState:
+        key, k_prefill = jax.random.split(state.key)
+        env_state, buf, extra = warmup(state.sac.actor_params, state.env_state, state.buffer, state.extra,
+                                       state.hparams, k_prefill)
+        return state.replace(env_state=env_state, buffer=buf, extra=extra, key=key,
+                             env_steps=state.env_steps + cfg.warmup_iterations * cfg.num_envs)
 
-    def evaluate(state: TrainState, key):
-        return evaluator(state.sac.actor_params, key)
+    def init(key):
+        if init_extra is None:
+            return init_base(cfg, benv, sac, key, extra_hparams=extra_hparams)
+        k_base, k_extra = jax.random.split(key)
+        return init_base(cfg, benv, sac, k_base, extra_hparams=extra_hparams, extra=init_extra(k_extra))
 
-    return Trainer(
-        cfg=cfg, sac=sac, env=env,
-        init=jax.jit(lambda key: init_base(cfg, benv, sac, key)),
-        prefill=jax.jit(prefill_fn(cfg, prefill_scan), donate_argnums=0),
-        train_chunk=jax.jit(train_chunk, donate_argnums=0),
-        evaluate=jax.jit(evaluate))
+    if evaluate is None:
+        evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic)
+
+        def evaluate(state: TrainState, key):
+            return evaluator(state.sac.actor_params, key)
+
+    return Trainer(cfg=cfg, sac=sac, env=env, init=jax.jit(init),
+                   prefill=jax.jit(prefill, donate_argnums=0),
+                   train_chunk=jax.jit(train_chunk, donate_argnums=0), evaluate=jax.jit(evaluate))
+
+
+def sac_update(sac: SAC, batch_size: int) -> UpdateFn:
+    """One SAC update on a replay batch with the rewards stored in the buffer."""
+
+    def update(carry, k):
+        sac_state, extra, buf, hp = carry
+        k_batch, k_sac = jax.random.split(k)
+        sac_state, m = sac.update(sac_state, buffer_lib.sample(buf, k_batch, batch_size), k_sac, hp)
+        return (sac_state, extra, buf, hp), m
+
+    return update
+
+
+def make_sac_trainer(cfg, env=None) -> Trainer:
+    """Plain SAC on the environment's ground-truth reward (used to train experts)."""
+    env, benv, sac = make_base(cfg, env)
+    return build_trainer(cfg, env, benv, sac, sac_update(sac, cfg.batch_size))

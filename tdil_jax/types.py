@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 from flax import struct
 
 
@@ -22,3 +23,27 @@ class Transition:
     next_obs: jax.Array     # [..., obs_size] float32
     terminated: jax.Array   # [...] bool
     truncated: jax.Array    # [...] bool
+
+
+@struct.dataclass
+class ExpertData:
+    """The demo on the device, flattened over its episodes."""
+
+    obs: jax.Array          # [N, obs]
+    action: jax.Array       # [N, act]
+    next_obs: jax.Array     # [N, obs]   s^e_1..s^e_T: also TDIL's reward reference set
+    terminated: jax.Array   # [N] bool
+
+
+def expert_data(demo) -> ExpertData:
+    """A loaded `tdil_jax.demos.Demo` as device arrays."""
+    return ExpertData(obs=jnp.asarray(demo.obs), action=jnp.asarray(demo.action),
+                      next_obs=jnp.asarray(demo.next_obs), terminated=jnp.asarray(demo.terminated))
+
+
+def sample_expert(expert: ExpertData, key, batch_size: int) -> Transition:
+    """A uniform batch of expert transitions (reward zero: learners relabel it)."""
+    idx = jax.random.randint(key, (batch_size,), 0, expert.obs.shape[0])
+    return Transition(obs=expert.obs[idx], action=expert.action[idx],
+                      reward=jnp.zeros((batch_size,)), next_obs=expert.next_obs[idx],
+                      terminated=expert.terminated[idx], truncated=jnp.zeros((batch_size,), bool))

@@ -39,6 +39,7 @@ def out(tmp_path):
 @pytest.mark.parametrize("argv,words", [
     (["--env", "hoper"], ["hoper", "known"]),
     (["--env", "point", "--variant", "tdil+gail"], ["variant", "known"]),
+    (["--env", "point", "--algo", "dagger"], ["algo", "known"]),
     (["--env", "point", "--steps", "0"], ["total_env_steps", "positive"]),
     (["--env", "point", "--steps", "-5"], ["total_env_steps", "positive"]),
     (["--env", "point", "--set", "batch_size=0"], ["batch_size", "positive"]),
@@ -179,7 +180,7 @@ def _poison_second_chunk(monkeypatch, what):
 
     from tdil_jax import train
 
-    real = train.make_tdil_trainer
+    real = train.make_trainer
 
     def make(cfg, demo, env=None):
         tr = real(cfg, demo, env)
@@ -198,7 +199,7 @@ def _poison_second_chunk(monkeypatch, what):
             return state, m
         return tr._replace(train_chunk=chunk)
 
-    monkeypatch.setattr(train, "make_tdil_trainer", make)
+    monkeypatch.setattr(train, "make_trainer", make)
 
 
 @pytest.mark.parametrize("what,quantity", [("metric", "critic_loss"), ("params", "SAC parameters")])

@@ -1,0 +1,28 @@
+"""Behavioural cloning: the actor regresses the demo's actions (SAC's BC loss, weight 1).
+
+It runs inside the shared trainer so it is evaluated, logged and checkpointed exactly like
+the other learners. The environments are still stepped, so its x-axis counts the same
+env steps as theirs, but BC never learns from those transitions: every update samples the
+demo only, and no critic is trained.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from tdil_jax.trainer import Trainer, build_trainer, make_base
+from tdil_jax.types import expert_data, sample_expert
+
+
+def make_bc_trainer(cfg, demo, env=None) -> Trainer:
+    env, benv, sac = make_base(cfg, env)
+    expert0 = expert_data(demo)
+    B = cfg.batch_size
+
+    def update(carry, k):
+        sac_state, expert, buf, hp = carry
+        batch = sample_expert(expert, k, B)
+        sac_state, m = sac.bc_step(sac_state, batch.obs, batch.action, jnp.float32(1.0))
+        return (sac_state, expert, buf, hp), m
+
+    return build_trainer(cfg, env, benv, sac, update, init_extra=lambda k: expert0)
