@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -31,14 +30,8 @@ from tdil_jax.expert import package_versions  # noqa: E402
 from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
 from tdil_jax.train import load_demo, run_tdil  # noqa: E402
 
-
-def _median_time(fn, reps):
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn())
-        ts.append(time.perf_counter() - t)
-    return statistics.median(ts)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from perf import _mlp_flops, median_s as _median_time  # noqa: E402
 
 
 def time_paths(cfg, env, demo, paths, reps=5):
@@ -75,11 +68,6 @@ def time_paths(cfg, env, demo, paths, reps=5):
                      "env_steps_per_s": c.chunk_env_steps / chunk_s, "compile_s": compile_s}
         print(f"path {path}: {out[path]}", flush=True)
     return out
-
-
-def _mlp_flops(d_in, hidden):
-    sizes = [d_in, *hidden, 1]
-    return sum(2 * a * b for a, b in zip(sizes[:-1], sizes[1:]))
 
 
 def main():
