@@ -83,6 +83,10 @@ class Config:
     actor_filter: float = _f(10.0, "actor trains on agent states whose reward < filter x expert mean")
     expert_critic_step: bool = _f(True, "second critic step on the expert batch (SPEC §7)", static=True)
     reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.rewards)", static=True)
+    relabel_every: int = _f(
+        0, "0: every sampled batch is relabelled from D_hat (the reference). K > 0: amortised: "
+        "R_TDIL is stored at insert time and the whole buffer and demo are relabelled from D_hat "
+        "every K iterations; batches read the stored values", static=True)
     # --- PWIL baseline (Dadashi et al. 2021) -----------------------------------------------
     pwil_scale: float = _f(5.0, "PWIL reward r = scale * exp(-sharpness * T * cost / sqrt(dim))")
     pwil_sharpness: float = _f(5.0, "PWIL reward sharpness (beta in the PWIL paper)")
@@ -167,6 +171,8 @@ def _validate(c: Config) -> None:
     need(c.bc_weight == -1.0 or c.bc_weight >= 0.0, "bc_weight", "must be >= 0 (or -1 for the variant default)")
     need(c.algo in ALGOS, "algo", f"unknown algorithm; known: {', '.join(ALGOS)}")
     need(c.variant in VARIANTS, "variant", f"unknown variant; known: {', '.join(VARIANTS)}")
+    need(isinstance(c.relabel_every, int) and not isinstance(c.relabel_every, bool) and c.relabel_every >= 0,
+         "relabel_every", "must be an integer >= 0 (0 = relabel every batch)")
     need(c.pwil_scale > 0, "pwil_scale", "must be > 0")
     need(c.pwil_sharpness > 0, "pwil_sharpness", "must be > 0")
     need(1 <= c.num_demos <= 3, "num_demos", "must be 1, 2 or 3")

@@ -24,7 +24,7 @@ from tdil_jax.networks import PairDiscriminator
 from tdil_jax.rollout import make_evaluator
 from tdil_jax.sac import adam, grad_step
 from tdil_jax.trainer import Trainer, TrainState, build_trainer, make_base
-from tdil_jax.types import ExpertData, expert_data, sample_expert  # noqa: F401 (re-exported)
+from tdil_jax.types import ExpertData, Transition, expert_batch, expert_data, expert_indices, sample_expert  # noqa: F401
 
 
 @struct.dataclass
@@ -35,6 +35,8 @@ class TDILState:
     gail_params: Any
     gail_opt_state: Any
     expert: ExpertData
+    expert_reward: Any = None   # [N] stored R_TDIL of the demo's next states (relabel_every > 0)
+    iteration: Any = None       # int32 training iterations done (relabel_every > 0)
 
 
 class TDIL:
@@ -67,15 +69,23 @@ class TDIL:
         obs, act = jnp.zeros((1, self.obs_size)), jnp.zeros((1, self.action_size))
         td_params = self.td.init(k_td, obs, obs)
         gail_params = self.gail.init(k_gail, obs, act) if self.use_gail else None
+        amortised = self.cfg.relabel_every > 0
         return TDILState(disc_params=td_params, disc_target_params=td_params,
                          disc_opt_state=self.td_opt.init(td_params), gail_params=gail_params,
                          gail_opt_state=self.gail_opt.init(gail_params) if self.use_gail else None,
-                         expert=expert)
+                         expert=expert,
+                         expert_reward=jnp.zeros((expert.obs.shape[0],)) if amortised else None,
+                         iteration=jnp.int32(0) if amortised else None)
 
-    def reward(self, t: TDILState, batch: Transition, hp):
-        """R_agg of a batch from D_hat (and D_gail when beta > 0)."""
-        r = rewards_lib.tdil_reward(self.logit, t.disc_target_params, batch.next_obs,
-                                    t.expert.next_obs, self.cfg.reward_path)
+    def tdil_reward(self, t: TDILState, next_obs):
+        """R_TDIL(s') from D_hat against every expert next state (Eq. 7)."""
+        return rewards_lib.tdil_reward(self.logit, t.disc_target_params, next_obs, t.expert.next_obs,
+                                       self.cfg.reward_path)
+
+    def reward(self, t: TDILState, batch: Transition, hp, r_tdil=None):
+        """R_agg of a batch: R_TDIL from D_hat (or the stored `r_tdil`), mixed with D_gail's
+        R_IRL when beta > 0."""
+        r = self.tdil_reward(t, batch.next_obs) if r_tdil is None else r_tdil
         if self.use_gail:
             r_irl = rewards_lib.gail_reward(self.gail_logit, t.gail_params, batch.obs, batch.action)
             r = rewards_lib.aggregate(r_irl, r, hp["beta"])
@@ -96,6 +106,19 @@ class TDIL:
         params, opt, _, m = grad_step(loss, t.gail_params, t.gail_opt_state, self.gail_opt)
         return t.replace(gail_params=params, gail_opt_state=opt), m
 
+    def relabel(self, t: TDILState, buf, block: int = 4096):
+        """Amortised relabelling: every buffer slot's and every demo transition's R_TDIL from
+        the current D_hat (buffer in blocks of `block` rows; zero beyond the filled part)."""
+        next_obs = buf.data.next_obs
+        cap, d = next_obs.shape
+        bs = min(block, cap)
+        nb = -(-cap // bs)
+        x = jnp.concatenate([next_obs, jnp.zeros((nb * bs - cap, d), next_obs.dtype)]).reshape(nb, bs, d)
+        r = jax.lax.map(lambda xb: self.tdil_reward(t, xb), x).reshape(-1)[:cap]
+        r = jnp.where(jnp.arange(cap) < buf.size, r, 0.0)
+        buf = buf.replace(data=buf.data.replace(reward=r))
+        return t.replace(expert_reward=self.tdil_reward(t, t.expert.next_obs)), buf
+
     def score(self, params_and_expert, next_obs):
         """Sum_j D(s', s^e_j) per row: the blind-selection score of SPEC §8."""
         params, expert_next = params_and_expert
@@ -108,6 +131,17 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
     tdil = TDIL(cfg, benv.obs_size, benv.action_size)
     B = cfg.batch_size
     expert0 = expert_data(demo)
+    amortised = cfg.relabel_every > 0
+
+    def at_insert(t: TDILState, tr: Transition, hp):
+        """Amortised path: a new transition's stored reward is R_TDIL from the current D_hat."""
+        return t, tr.replace(reward=tdil.tdil_reward(t, tr.next_obs))
+
+    def every_iteration(t: TDILState, buf, hp):
+        """Amortised path: relabel the buffer and the demo every `relabel_every` iterations."""
+        t, buf = jax.lax.cond(t.iteration % cfg.relabel_every == 0, lambda a: tdil.relabel(*a),
+                              lambda a: a, (t, buf))
+        return t.replace(iteration=t.iteration + 1), buf
 
     def one_update(carry, k):
         sac_state, t, buf, hp = carry
@@ -122,9 +156,14 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
             m.update(m_g)
         # 3. batches and rewards from D_hat
         agent = buffer_lib.sample(buf, k_abatch, B)
-        expert = sample_expert(t.expert, k_ebatch, B)
-        r_agent = tdil.reward(t, agent, hp)
-        r_expert = tdil.reward(t, expert, hp)
+        e_idx = expert_indices(t.expert, k_ebatch, B)
+        expert = expert_batch(t.expert, e_idx)
+        if amortised:  # stored R_TDIL (insert time / last relabel), fresh R_IRL
+            r_agent = tdil.reward(t, agent, hp, r_tdil=agent.reward)
+            r_expert = tdil.reward(t, expert, hp, r_tdil=t.expert_reward[e_idx])
+        else:
+            r_agent = tdil.reward(t, agent, hp)
+            r_expert = tdil.reward(t, expert, hp)
         # 4. actor + alpha on filtered agent states
         keep = rewards_lib.actor_filter_mask(r_agent, r_expert, hp["actor_filter"])
         sac_state, m_a = sac.actor_alpha_step(sac_state, agent.obs, k_actor, weights=keep)
@@ -153,7 +192,9 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         return out
 
     return build_trainer(cfg, env, benv, sac, one_update, init_extra=lambda k: tdil.init(k, expert0),
-                         extra_hparams=tdil.hparams(), evaluate=evaluate)
+                         extra_hparams=tdil.hparams(), evaluate=evaluate,
+                         on_transition=at_insert if amortised else None,
+                         on_iteration=every_iteration if amortised else None)
 
 
 def eval_metrics(state, ev) -> dict:

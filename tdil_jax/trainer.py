@@ -77,7 +77,7 @@ UpdateFn = Callable[[tuple, jax.Array], tuple]
 
 def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
                   init_extra: Optional[Callable] = None, extra_hparams: Optional[dict] = None,
-                  on_transition: Optional[Callable] = None,
+                  on_transition: Optional[Callable] = None, on_iteration: Optional[Callable] = None,
                   evaluate: Optional[Callable] = None) -> Trainer:
     """The jitted functions of an off-policy learner on `benv`.
 
@@ -86,7 +86,9 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
     calls of `update` in an inner scan. `train_chunk` scans K iterations, jitted once with
     the state donated; `prefill` is the warm-up scan. `init_extra(key)` builds the
     algorithm's own state (`TrainState.extra`); `evaluate(state, key)` defaults to plain
-    deterministic episodes."""
+    deterministic episodes. `on_iteration(extra, buffer, hparams) -> (extra, buffer)` if given
+    runs after the insert and before the updates of every training iteration (TDIL's
+    amortised relabelling of the buffer)."""
     G, K = cfg.updates_per_iteration, cfg.iterations_per_chunk
     env_step = make_env_step(benv, sac.act, on_transition)
     warmup = make_prefill(env_step, cfg.warmup_iterations)
@@ -95,6 +97,8 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
         key, k_env, k_update = jax.random.split(state.key, 3)
         env_state, buf, extra, _, info = env_step(state.sac.actor_params, state.env_state, state.buffer,
                                                   state.extra, state.hparams, k_env)
+        if on_iteration is not None:
+            extra, buf = on_iteration(extra, buf, state.hparams)
         (sac_state, extra, _, _), ms = jax.lax.scan(
             update, (state.sac, extra, buf, state.hparams), jax.random.split(k_update, G))
         state = state.replace(sac=sac_state, extra=extra, buffer=buf, env_state=env_state, key=key,

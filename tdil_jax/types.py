@@ -41,9 +41,19 @@ def expert_data(demo) -> ExpertData:
                       next_obs=jnp.asarray(demo.next_obs), terminated=jnp.asarray(demo.terminated))
 
 
+def expert_indices(expert: ExpertData, key, batch_size: int) -> jax.Array:
+    """Uniform indices into the demo's transitions."""
+    return jax.random.randint(key, (batch_size,), 0, expert.obs.shape[0])
+
+
+def expert_batch(expert: ExpertData, idx) -> Transition:
+    """The demo's transitions at `idx` (reward zero: learners relabel it)."""
+    n = idx.shape[0]
+    return Transition(obs=expert.obs[idx], action=expert.action[idx], reward=jnp.zeros((n,)),
+                      next_obs=expert.next_obs[idx], terminated=expert.terminated[idx],
+                      truncated=jnp.zeros((n,), bool))
+
+
 def sample_expert(expert: ExpertData, key, batch_size: int) -> Transition:
-    """A uniform batch of expert transitions (reward zero: learners relabel it)."""
-    idx = jax.random.randint(key, (batch_size,), 0, expert.obs.shape[0])
-    return Transition(obs=expert.obs[idx], action=expert.action[idx],
-                      reward=jnp.zeros((batch_size,)), next_obs=expert.next_obs[idx],
-                      terminated=expert.terminated[idx], truncated=jnp.zeros((batch_size,), bool))
+    """A uniform batch of expert transitions."""
+    return expert_batch(expert, expert_indices(expert, key, batch_size))

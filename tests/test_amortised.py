@@ -1,0 +1,53 @@
+"""Amortised relabelling (relabel_every > 0): rewards stored at insert time and refreshed
+over the whole buffer from D_hat every K iterations, tested against the per-batch path."""
+
+import jax
+import numpy as np
+import pytest
+
+from tdil_jax import demos
+from tdil_jax.tdil import TDIL, make_tdil_trainer
+
+from conftest import tiny_tdil
+
+
+@pytest.fixture(scope="module")
+def pair(point_demo_path):
+    """Per-batch and amortised (K = 1) trainers with D_hat frozen at its init (disc_tau ~ 0):
+    then both must compute the same rewards, so the same training, up to fp32 rounding."""
+    demo = demos.load(point_demo_path, 1)
+    out = {}
+    for k in (0, 1):
+        cfg = tiny_tdil(relabel_every=k, disc_tau=1e-30, reward_path="split")
+        tr = make_tdil_trainer(cfg, demo)
+        s, m = tr.train_chunk(tr.prefill(tr.init(jax.random.PRNGKey(3))))
+        out[k] = (cfg, tr, jax.device_get(s), jax.device_get(m))
+    return out
+
+
+def test_amortised_equals_per_batch_when_d_hat_is_frozen(pair):
+    (_, _, s0, m0), (_, _, s1, m1) = pair[0], pair[1]
+    np.testing.assert_allclose(m1["reward/agent"], m0["reward/agent"], rtol=1e-4)
+    np.testing.assert_allclose(m1["reward/expert"], m0["reward/expert"], rtol=1e-4)
+    for a, b in zip(jax.tree_util.tree_leaves(s0.sac.actor_params), jax.tree_util.tree_leaves(s1.sac.actor_params)):
+        np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-5)
+
+
+def test_stored_rewards_are_r_tdil_of_d_hat(pair):
+    cfg, tr, s, _ = pair[1]
+    tdil = TDIL(cfg, tr.sac.obs_size, tr.sac.action_size)
+    n = int(s.buffer.size)
+    want = np.asarray(tdil.tdil_reward(s.extra, s.buffer.data.next_obs[:n]))
+    np.testing.assert_allclose(s.buffer.data.reward[:n], want, rtol=1e-5)
+    np.testing.assert_allclose(s.extra.expert_reward, tdil.tdil_reward(s.extra, s.extra.expert.next_obs), rtol=1e-5)
+    assert int(s.extra.iteration) == cfg.iterations_per_chunk
+
+
+def test_relabel_covers_the_filled_part_only(pair):
+    cfg, tr, s, _ = pair[1]
+    tdil = TDIL(cfg, tr.sac.obs_size, tr.sac.action_size)
+    buf = s.buffer.replace(size=np.int32(37))
+    _, relabelled = jax.jit(lambda t, b: tdil.relabel(t, b, block=16))(s.extra, buf)
+    r = np.asarray(relabelled.data.reward)
+    np.testing.assert_allclose(r[:37], tdil.tdil_reward(s.extra, buf.data.next_obs[:37]), rtol=1e-5)
+    assert np.all(r[37:] == 0)
