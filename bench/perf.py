@@ -212,15 +212,16 @@ def tdil_section(cfg, env, demo, paths, reps, with_components):
                         "compile_s": c.compile_s}
     print("plain sac", out["plain_sac"], flush=True)
     flops = 2 * cfg.batch_size * demo.next_obs.shape[0] * _mlp_flops(2 * demo.obs_size, cfg.disc_hidden_sizes)
-    for path in paths:
-        pc = dataclasses.replace(cfg, reward_path=path)
+    for path in paths:  # "split_bf16@50": that path with amortised relabelling every 50 iterations
+        name, _, every = path.partition("@")
+        pc = dataclasses.replace(cfg, reward_path=name, relabel_every=int(every or 0))
         tr = make_tdil_trainer(pc, demo, env)
         c = Chunked(tr.train_chunk, tr.prefill(tr.init(jax.random.PRNGKey(0))))
         s = median_s(c, reps)
         row = {"env_steps_per_s": pc.chunk_env_steps / s, "ms_per_update": 1e3 * s / updates,
                "compile_s": c.compile_s, "vs_plain_sac": (pc.chunk_env_steps / s) / out["plain_sac"]["env_steps_per_s"],
                "peak_gpu_gb": peak_gb()}
-        if with_components:
+        if with_components and not pc.relabel_every:
             comp = components(pc, tr, c.state, min(updates, 256), reps)
             row["components_ms_per_update"] = comp
             row["shares_of_chunk"] = {k: v / row["ms_per_update"] for k, v in comp.items()}
@@ -318,7 +319,8 @@ def main():
     p.add_argument("--physics-sizes", default="1,16,128,1024,4096")
     p.add_argument("--physics-steps", type=int, default=200)
     p.add_argument("--brax-steps", type=int, default=300_000, help="0 skips brax")
-    p.add_argument("--paths", default="faithful,split,split_bf16")
+    p.add_argument("--paths", default="faithful,split,split_bf16,split_bf16@50",
+                   help="reward paths; PATH@K adds amortised relabelling every K iterations")
     p.add_argument("--reference", action="store_true", help="also time TDIL at the reference's settings")
     p.add_argument("--seeds", default="1,4,16,64")
     p.add_argument("--chunk-iterations", type=int, default=40, help="iterations per timed chunk")

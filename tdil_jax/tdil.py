@@ -107,16 +107,23 @@ class TDIL:
         return t.replace(gail_params=params, gail_opt_state=opt), m
 
     def relabel(self, t: TDILState, buf, block: int = 4096):
-        """Amortised relabelling: every buffer slot's and every demo transition's R_TDIL from
-        the current D_hat (buffer in blocks of `block` rows; zero beyond the filled part)."""
+        """Amortised relabelling: every filled buffer slot's and every demo transition's R_TDIL
+        from the current D_hat. The buffer goes in blocks of `block` rows, only as many blocks
+        as are filled (a while loop), so an early, mostly empty buffer costs little."""
         next_obs = buf.data.next_obs
         cap, d = next_obs.shape
         bs = min(block, cap)
         nb = -(-cap // bs)
-        x = jnp.concatenate([next_obs, jnp.zeros((nb * bs - cap, d), next_obs.dtype)]).reshape(nb, bs, d)
-        r = jax.lax.map(lambda xb: self.tdil_reward(t, xb), x).reshape(-1)[:cap]
-        r = jnp.where(jnp.arange(cap) < buf.size, r, 0.0)
-        buf = buf.replace(data=buf.data.replace(reward=r))
+        padded = jnp.concatenate([next_obs, jnp.zeros((nb * bs - cap, d), next_obs.dtype)])
+        rewards = jnp.concatenate([buf.data.reward, jnp.zeros((nb * bs - cap,), buf.data.reward.dtype)])
+
+        def body(i, r):
+            xb = jax.lax.dynamic_slice_in_dim(padded, i * bs, bs)
+            return jax.lax.dynamic_update_slice_in_dim(r, self.tdil_reward(t, xb), i * bs, 0)
+
+        rewards = jax.lax.fori_loop(0, (buf.size + bs - 1) // bs, body, rewards)[:cap]
+        rewards = jnp.where(jnp.arange(cap) < buf.size, rewards, 0.0)
+        buf = buf.replace(data=buf.data.replace(reward=rewards))
         return t.replace(expert_reward=self.tdil_reward(t, t.expert.next_obs)), buf
 
     def score(self, params_and_expert, next_obs):
