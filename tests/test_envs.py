@@ -64,8 +64,10 @@ def test_hopper_auto_reset_keeps_true_next_obs():
     s2, tr2, info = step(s1, a, jax.random.PRNGKey(2))
     assert np.all(tr2.truncated) and not np.any(tr2.terminated)
     np.testing.assert_allclose(tr2.obs, tr1.next_obs)
-    # the recorded s' is the stepped state, not the reset one
-    ref = jax.jit(jax.vmap(b.env.step))(s1.inner, a)
-    np.testing.assert_allclose(tr2.next_obs, ref.obs, rtol=1e-5, atol=1e-6)
+    # the recorded s' is the stepped state, not the reset one: the same step from s1 with the
+    # episode clock wound back (no time limit, so no reset) gives the reference (one compile)
+    _, ref, _ = step(s1.replace(t=jnp.zeros_like(s1.t)), a, jax.random.PRNGKey(2))
+    assert not np.any(ref.truncated)
+    np.testing.assert_allclose(tr2.next_obs, ref.next_obs, rtol=1e-5, atol=1e-6)
     assert not np.allclose(tr2.next_obs, s2.obs)
     assert np.all(np.asarray(s2.t) == 0)

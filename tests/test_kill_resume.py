@@ -1,4 +1,5 @@
-"""A run killed with SIGKILL after its first checkpoint resumes to the uninterrupted result."""
+"""A run killed with SIGKILL during a checkpoint write keeps the previous checkpoint and
+resumes to the uninterrupted result."""
 
 import os
 import signal
@@ -30,57 +31,44 @@ def last_leaves(run: Path):
     return step, {k: np.asarray(v) for k, v in ck._mngr.restore(step).items()}
 
 
-def test_sigkill_after_first_checkpoint_then_resume(tmp_path, point_demo_path):
-    demo = ["--demo", str(point_demo_path)]
-    straight, killed = tmp_path / "straight", tmp_path / "killed"
-    p = subprocess.Popen([sys.executable, *ARGS, *demo, "--out", str(killed)], env=ENV,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    t0 = time.time()
-    while not finished_steps(killed) and p.poll() is None and time.time() - t0 < 240:
-        time.sleep(0.02)
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
-    steps_at_kill = finished_steps(killed)
-    assert p.returncode == -signal.SIGKILL and steps_at_kill and steps_at_kill[-1] < 3128
-    r = subprocess.run([sys.executable, "-m", "tdil_jax.train", "--resume", str(killed), "--quiet"],
-                       env=ENV, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    r = subprocess.run([sys.executable, *ARGS, *demo, "--out", str(straight)], env=ENV,
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    s1, a = last_leaves(straight)
-    s2, b = last_leaves(killed)
-    assert s1 == s2 == 3128 and a.keys() == b.keys()
-    for k in a:
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-
-
-def test_sigkill_during_checkpoint_write_keeps_previous(tmp_path, point_demo_path):
-    """Polls the checkpoint folder and SIGKILLs the CLI the moment an unfinished (temporary)
-    checkpoint folder appears: the previous checkpoint must still load, and resume finishes."""
-    run = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, *ARGS, "--demo", str(point_demo_path), "--out", str(run)],
+def kill_during_a_checkpoint_write(run: Path, demo: Path, timeout: float = 240):
+    """Starts the CLI and SIGKILLs it the moment a temporary (unfinished) checkpoint folder
+    appears while a finished one already exists. Returns the names seen at the kill."""
+    p = subprocess.Popen([sys.executable, *ARGS, "--demo", str(demo), "--out", str(run)],
                          env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     d, partial, t0 = run / "checkpoints", None, time.time()
     try:
-        while p.poll() is None and time.time() - t0 < 240:
+        while p.poll() is None and time.time() - t0 < timeout:
             names = os.listdir(d) if d.is_dir() else []
-            tmp = [n for n in names if not n.isdigit()]
-            if tmp and any(n.isdigit() for n in names):
-                partial = tmp
+            if any(n.isdigit() for n in names) and any(not n.isdigit() for n in names):
                 os.kill(p.pid, signal.SIGKILL)
+                partial = names
                 break
             time.sleep(0.0005)
     finally:
         if p.poll() is None:
             p.kill()
         p.wait()
-    assert partial and any("tmp" in n for n in partial), f"no checkpoint caught mid-write: {partial}"
-    step, leaves = last_leaves(run)
+    return p.returncode, partial
+
+
+def test_sigkill_during_a_checkpoint_write_then_resume(tmp_path, point_demo_path):
+    """Killed after its first checkpoint, in the middle of writing a later one: the previous
+    checkpoint still loads, and the resumed run ends bit for bit where an uninterrupted run does."""
+    straight, killed = tmp_path / "straight", tmp_path / "killed"
+    rc, names = kill_during_a_checkpoint_write(killed, point_demo_path)
+    assert rc == -signal.SIGKILL and names and any("tmp" in n for n in names), names
+    step, leaves = last_leaves(killed)
     assert step is not None and step < 3128 and leaves
-    ck = Checkpointer(d, keep=None)
-    assert ck.all_steps() == finished_steps(run)
-    r = subprocess.run([sys.executable, "-m", "tdil_jax.train", "--resume", str(run), "--quiet"],
+    assert Checkpointer(killed / "checkpoints", keep=None).all_steps() == finished_steps(killed)
+    r = subprocess.run([sys.executable, "-m", "tdil_jax.train", "--resume", str(killed), "--quiet"],
                        env=ENV, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert finished_steps(run)[-1] == 3128
+    r = subprocess.run([sys.executable, *ARGS, "--demo", str(point_demo_path), "--out", str(straight)],
+                       env=ENV, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    s1, a = last_leaves(straight)
+    s2, b = last_leaves(killed)
+    assert s1 == s2 == 3128 and a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
