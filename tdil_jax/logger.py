@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 import tqdm
 
-__all__ = ["MetricsLogger", "read_jsonl", "Progress", "format_postfix", "plot_curves"]
+__all__ = ["MetricsLogger", "read_jsonl", "Progress", "format_postfix", "plot_curves", "band_curves",
+           "plot_bands"]
 
 _RESERVED = ("step", "seed")
 
@@ -429,7 +430,11 @@ def plot_curves(
     axes[-1].set_xlabel(x)
     if title:
         fig.suptitle(title)
+    return _save_png(fig, out_png)
 
+
+def _save_png(fig, out_png: str | os.PathLike) -> pathlib.Path:
+    """Writes a figure to a PNG atomically (temp file + rename); creates the directory."""
     out = pathlib.Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
@@ -445,3 +450,108 @@ def plot_curves(
             pass
         raise
     return out
+
+
+def _sort_key(value: Any):
+    v = _finite(value)
+    return (0, v, "") if v is not None else (1, 0.0, str(value))
+
+
+def band_curves(
+    rows: Iterable[Mapping[str, Any]],
+    *,
+    by: str | None = None,
+    x: str = "env_steps",
+    y: str = "eval/normalized_return",
+) -> dict[Any, tuple[np.ndarray, np.ndarray, np.ndarray, int]]:
+    """Mean and std over seeds of one metric, for each value of a grouping column.
+
+    Rows are grouped by ``row[by]`` (e.g. ``"sweep/beta"`` in the rows of a sweep's
+    ``metrics.jsonl``; ``None``: one group), then by ``row["seed"]``. Each seed's curve is
+    interpolated on the x values of the range that all seeds of its group cover, as in
+    :func:`plot_curves`. A group of one seed has std 0. Rows without ``x`` or ``y`` are
+    skipped, and so are groups with no such row or whose seeds share no x range.
+
+    Args:
+      rows: metric rows, e.g. from :func:`read_jsonl`.
+      by: key of the grouping column, or ``None``.
+      x: key of the x axis.
+      y: key of the metric.
+
+    Returns:
+      ``{group value: (xs, mean, std, number of seeds)}``, in ascending order of value
+      (numbers first).
+    """
+    groups: dict[Any, dict[Any, list]] = {}
+    for r in rows:
+        groups.setdefault(None if by is None else r.get(by), {}).setdefault(r.get("seed"), []).append(r)
+    out = {}
+    for value in sorted(groups, key=_sort_key):
+        curves = [_curve(g, x, y) for _, g in sorted(groups[value].items(), key=lambda kv: str(kv[0]))]
+        curves = [c for c in curves if c[0].size]
+        if not curves:
+            continue
+        mean = _mean_curve(curves)
+        if mean is not None:
+            out[value] = (*mean, len(curves))
+    return out
+
+
+def plot_bands(
+    rows: Sequence[Mapping[str, Any]],
+    out_png: str | os.PathLike,
+    *,
+    by: str | None = None,
+    x: str = "env_steps",
+    y: str = "eval/normalized_return",
+    title: str | None = None,
+    reference: float | None = None,
+) -> pathlib.Path:
+    """One mean curve with a ± std band over seeds per value of ``by``, on one axis.
+
+    The curves are those of :func:`band_curves`; use it for a sweep's settings, e.g.
+    ``plot_bands(read_jsonl(out / "metrics.jsonl"), out / "bands.png", by="sweep/beta")``.
+
+    Args:
+      rows: metric rows with a ``seed`` key (rows without one form one seed).
+      out_png: output path; its directory is created if needed.
+      by: key of the grouping column (the legend shows its last ``/`` part), or ``None``.
+      x: key of the x axis.
+      y: key of the metric.
+      title: optional figure title.
+      reference: value drawn as a dashed horizontal line labelled "demo".
+
+    Returns:
+      The path of the PNG, written atomically.
+
+    Raises:
+      ValueError: if no row has both ``x`` and ``y``.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    rows = list(rows)
+    bands = band_curves(rows, by=by, x=x, y=y)
+    if not bands:
+        have = sorted({k for r in rows for k in r})
+        raise ValueError(f"no rows with {x!r} and {y!r}; keys present: {have}")
+    name = None if by is None else by.split("/")[-1]
+    fig = Figure(figsize=(7.0, 3.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    for i, (value, (xs, mu, sd, n)) in enumerate(bands.items()):
+        color = f"C{i % 10}"
+        shown = _short(value) if _finite(value) is not None else str(value)
+        label = f"{name}={shown}" if name is not None else "runs"
+        ax.fill_between(xs, mu - sd, mu + sd, color=color, alpha=0.2, lw=0)
+        ax.plot(xs, mu, color=color, lw=2.0, marker="." if xs.size < 30 else None,
+                label=f"{label} ({n} seed{'s' if n != 1 else ''})")
+    if reference is not None:
+        ax.axhline(float(reference), color="tab:red", ls="--", lw=1.2, label="demo")
+    ax.set_xlabel(x)
+    ax.set_ylabel(f"{y} (mean ± std over seeds)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return _save_png(fig, out_png)
