@@ -16,7 +16,9 @@ class UsageError(ValueError):
 
 
 def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> None:
-    p.add_argument("--env", default=default_env, help="environment (hopper, halfcheetah, ant, humanoid, walker2d, point, ...)")
+    p.add_argument("--env", default=None, help=f"environment (default {default_env}; hopper, halfcheetah, ant, "
+                   f"humanoid, walker2d, point, ...)")
+    p.set_defaults(default_env=default_env)
     p.add_argument("--steps", type=int, default=None, help="total environment steps (default: the preset's)")
     p.add_argument("--seed", type=int, default=None, help="root seed")
     p.add_argument("--num-envs", type=int, default=None, help="parallel environments")
@@ -43,7 +45,7 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
     for k, attr in (("total_env_steps", "steps"), ("seed", "seed"), ("num_envs", "num_envs")):
         if getattr(args, attr, None) is not None:
             overrides[k] = getattr(args, attr)
-    cfg = make_config(args.env, overrides)
+    cfg = make_config(args.env or args.default_env, overrides)
     if args.num_envs is not None and "updates_per_env_step" not in overrides:
         # keep a whole number of updates per iteration when only num_envs changes
         import dataclasses
@@ -51,6 +53,21 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
         if abs(g - round(g)) > 1e-9 or round(g) < 1:
             cfg = dataclasses.replace(cfg, updates_per_env_step=1.0)
     return cfg
+
+
+# flags that set the run's config: with --resume the run's own config.json rules instead
+_CONFIG_FLAGS = ("env", "seed", "num_envs", "config", "set", "out", "algo", "variant", "demo", "num_demos",
+                 "alpha", "beta", "no_hard_negatives", "reward_path", "seeds", "sweep")
+
+
+def refuse_config_flags_with_resume(args) -> None:
+    """--resume continues a run with its saved config; a flag that would change it is refused
+    (only --steps may raise the total)."""
+    given = [f"--{name.replace('_', '-')}" for name in _CONFIG_FLAGS
+             if getattr(args, name, None) not in (None, False, [])]
+    if given:
+        raise UsageError(f"--resume continues the run with its saved config; {', '.join(given)} would change "
+                         f"it: drop {'it' if len(given) == 1 else 'them'} (only --steps may raise the total)")
 
 
 def check_writable(out: Path) -> None:

@@ -56,6 +56,7 @@ def main(argv=None) -> int:
 
 def _main(args) -> int:
     if args.resume:
+        cli.refuse_config_flags_with_resume(args)
         cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=("sac-expert",))
     else:
         cfg = cli.config_from_args(args)

@@ -116,6 +116,8 @@ def _main(args) -> int:
         except (ValueError, RuntimeError) as e:
             raise cli.UsageError(f"--distributed: jax.distributed.initialize() failed ({e}); launch "
                                  f"under a cluster manager (see launch/slurm_sweep.sh) or drop --distributed") from None
+    if args.resume:
+        cli.refuse_config_flags_with_resume(args)
     if args.seeds is not None or args.sweep is not None:
         return _main_sweep(args)
     extra = _overrides(args)

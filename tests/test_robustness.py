@@ -379,3 +379,20 @@ def test_expert_resume_of_a_tdil_run_refused(capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "'tdil'" in err[0] and "not by this command" in err[0], err
     assert sorted(p.name for p in run.rglob("*")) == before
+
+
+@pytest.mark.parametrize("flags,named", [
+    (["--env", "hopper"], "--env"), (["--set", "batch_size=8"], "--set"),
+    (["--alpha", "0.5", "--seed", "3"], "--seed"), (["--seeds", "2"], "--seeds"),
+])
+def test_resume_refuses_flags_that_would_change_the_saved_config(capsys, tmp_path, flags, named):
+    from tdil_jax import expert
+
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"algo": "tdil+bc", "config": {"env": "point"}}))
+    before = sorted(p.name for p in run.rglob("*"))
+    line = refused(capsys, ["--resume", str(run), *flags, "--quiet"], "saved config", named, "drop")
+    assert sorted(p.name for p in run.rglob("*")) == before and "--steps" in line
+    if "--seeds" not in flags and "--alpha" not in flags:
+        assert expert.main(["--resume", str(run), *flags, "--quiet"]) == 2
