@@ -7,7 +7,7 @@
     states, metrics = bt.train_chunk(states)                 # metrics [R]
 
 Only dynamic settings can be swept: those in `state.hparams` (gamma, tau, disc_tau,
-alpha_pos, beta, bc_weight, actor_filter) and the learning rates, which sit in the optax
+alpha_pos, beta, bc_weight, actor_filter; pwil_scale, pwil_sharpness for PWIL) and the learning rates, which sit in the optax
 `inject_hyperparams` states. Static fields (shapes, loop lengths, switches) change the
 compiled program: run them as separate programs (launch/static_sweep.sh).
 
