@@ -41,6 +41,14 @@ LR_FIELDS = {"actor_lr": ("sac", "actor_opt_state"), "critic_lr": ("sac", "criti
              "alpha_lr": ("sac", "alpha_opt_state"), "disc_lr": ("extra", "disc_opt_state"),
              "gail_lr": ("extra", "gail_opt_state")}
 SWEEPABLE = tuple(HPARAM_FIELDS) + tuple(LR_FIELDS)
+_SAC = ("gamma", "tau", "actor_lr", "critic_lr", "alpha_lr")
+# which sweepable fields each algorithm actually uses
+SWEEPABLE_BY_ALGO = {
+    "tdil": _SAC + ("disc_tau", "alpha_pos", "beta", "bc_weight", "actor_filter", "disc_lr", "gail_lr"),
+    "bc": ("actor_lr",),
+    "gail": _SAC + ("gail_lr",),
+    "pwil": _SAC + ("pwil_scale", "pwil_sharpness"),
+}
 # fields whose value > 0 switches a part of the program on (built with the largest value)
 _SWITCH_FIELDS = ("beta", "bc_weight")
 
@@ -129,6 +137,10 @@ def sweep_config(cfg: Config, field: str, values: Sequence[float]) -> Config:
     """The config the trainer is built with: each value validated; for beta / bc_weight the
     largest value, so GAIL / BC are in the program whenever any run needs them."""
     check_sweepable(field)
+    used = SWEEPABLE_BY_ALGO.get(cfg.algo, SWEEPABLE)
+    if field not in used:
+        raise ConfigError(f"cannot sweep '{field}' with --algo {cfg.algo} (it does not use that setting); "
+                          f"the ones it uses: {', '.join(used)}")
     for v in values:
         dataclasses.replace(cfg, **{field: float(v)})  # validates the value (ConfigError)
     if field == "gail_lr" and cfg.algo == "tdil" and cfg.effective_beta <= 0:

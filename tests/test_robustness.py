@@ -162,6 +162,13 @@ def test_sweep_refusals_write_nothing(capsys, out, point_demo_path):
             out=out)
 
 
+@pytest.mark.parametrize("algo,field", [("bc", "bc_weight"), ("bc", "gamma"), ("pwil", "beta"),
+                                        ("gail", "pwil_scale"), ("tdil", "pwil_sharpness")])
+def test_sweep_of_a_setting_the_algorithm_does_not_use_is_refused(capsys, out, point_demo_path, algo, field):
+    refused(capsys, [*POINT, "--algo", algo, "--demo", str(point_demo_path), "--seeds", "2",
+                     "--sweep", f"{field}=0.5,1", "--out", str(out)], field, f"--algo {algo}", out=out)
+
+
 # ------------------------------------------------------------------ NaN guard
 
 TINY = ["--env", "point", "--quiet", "--set", "num_envs=4", "--set", "chunk_env_steps=200",
