@@ -36,22 +36,11 @@ def leaves_of_last_checkpoint(run: Path):
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, point_demo_path):
-    base = tmp_path_factory.mktemp("resume")
-    straight, split = base / "straight", base / "split"
-    demo = ["--demo", str(point_demo_path)]
-    cli(*TINY, *demo, "--steps", "528", "--out", str(straight))           # warm-up + 2 chunks
-    cli(*TINY, *demo, "--steps", "328", "--out", str(split))              # warm-up + 1 chunk
-    cli("--resume", str(split), "--steps", "528", "--quiet")              # + 1 chunk, new process
-    return straight, split
-
-
-def test_resume_in_new_process_is_exact(runs):
-    straight, split = runs
-    s1, a = leaves_of_last_checkpoint(straight)
-    s2, b = leaves_of_last_checkpoint(split)
-    assert s1 == s2 == 528 and a.keys() == b.keys() and len(a) > 20
-    for k in a:
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    """One finished tiny run (warm-up + 2 chunks). Exact resume across processes is tested in
+    test_kill_resume.py (killed mid-checkpoint, resumed with a raised --steps)."""
+    straight = tmp_path_factory.mktemp("resume") / "straight"
+    cli(*TINY, "--demo", str(point_demo_path), "--steps", "528", "--out", str(straight))
+    return straight, None
 
 
 def test_selection_and_summary(runs):

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ARGS = ["-m", "tdil_jax.train", "--env", "point", "--quiet", "--set", "num_envs=4",
         "--set", "chunk_env_steps=200", "--set", "eval_every=2000", "--set", "warmup_steps=128",
         "--set", "episode_length=20", "--set", "hidden_sizes=32,32", "--set", "disc_hidden_sizes=32,32",
-        "--set", "batch_size=32", "--set", "checkpoint_every=200", "--steps", "3128"]
+        "--set", "batch_size=32", "--set", "checkpoint_every=200"]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
 
 
@@ -31,10 +31,10 @@ def last_leaves(run: Path):
     return step, {k: np.asarray(v) for k, v in ck._mngr.restore(step).items()}
 
 
-def kill_during_a_checkpoint_write(run: Path, demo: Path, timeout: float = 240):
-    """Starts the CLI and SIGKILLs it the moment a temporary (unfinished) checkpoint folder
+def kill_during_a_checkpoint_write(run: Path, demo: Path, steps: int, timeout: float = 240):
+    """Starts the CLI for `steps` env steps and SIGKILLs it the moment a temporary (unfinished) checkpoint folder
     appears while a finished one already exists. Returns the names seen at the kill."""
-    p = subprocess.Popen([sys.executable, *ARGS, "--demo", str(demo), "--out", str(run)],
+    p = subprocess.Popen([sys.executable, *ARGS, "--steps", str(steps), "--demo", str(demo), "--out", str(run)],
                          env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     d, partial, t0 = run / "checkpoints", None, time.time()
     try:
@@ -54,17 +54,20 @@ def kill_during_a_checkpoint_write(run: Path, demo: Path, timeout: float = 240):
 
 def test_sigkill_during_a_checkpoint_write_then_resume(tmp_path, point_demo_path):
     """Killed after its first checkpoint, in the middle of writing a later one: the previous
-    checkpoint still loads, and the resumed run ends bit for bit where an uninterrupted run does."""
+    checkpoint still loads, and the run resumed in a new process with a raised total
+    (--steps) ends bit for bit where an uninterrupted run of that total does."""
     straight, killed = tmp_path / "straight", tmp_path / "killed"
-    rc, names = kill_during_a_checkpoint_write(killed, point_demo_path)
+    rc, names = kill_during_a_checkpoint_write(killed, point_demo_path, steps=2928)
     assert rc == -signal.SIGKILL and names and any("tmp" in n for n in names), names
     step, leaves = last_leaves(killed)
     assert step is not None and step < 3128 and leaves
     assert Checkpointer(killed / "checkpoints", keep=None).all_steps() == finished_steps(killed)
-    r = subprocess.run([sys.executable, "-m", "tdil_jax.train", "--resume", str(killed), "--quiet"],
+    r = subprocess.run([sys.executable, "-m", "tdil_jax.train", "--resume", str(killed), "--steps", "3128",
+                        "--quiet"],
                        env=ENV, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    r = subprocess.run([sys.executable, *ARGS, "--demo", str(point_demo_path), "--out", str(straight)],
+    r = subprocess.run([sys.executable, *ARGS, "--steps", "3128", "--demo", str(point_demo_path),
+                        "--out", str(straight)],
                        env=ENV, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     s1, a = last_leaves(straight)
