@@ -15,6 +15,16 @@ TINY_SAC = dict(num_envs=4, updates_per_env_step=1.0, chunk_env_steps=400, eval_
                 eval_episodes=2, checkpoint_every=400)
 
 
+# The same tiny sizes as command-line flags, for tests that drive the CLIs.
+TINY_CLI = dict(num_envs=4, chunk_env_steps=200, eval_every=200, warmup_steps=128, episode_length=20,
+                hidden_sizes="32,32", disc_hidden_sizes="32,32", batch_size=32)
+
+
+def tiny_cli(**kw) -> list[str]:
+    """`--set FIELD=VALUE` flags of TINY_CLI updated with `kw`."""
+    return [a for k, v in {**TINY_CLI, **kw}.items() for a in ("--set", f"{k}={v}")]
+
+
 def tiny(env: str, **kw):
     return make_config(env, {**TINY_SAC, **kw})
 

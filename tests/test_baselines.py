@@ -12,7 +12,7 @@ from tdil_jax import demos
 from tdil_jax.baselines import pwil
 from tdil_jax.baselines.gail import gail_reward
 
-from conftest import tiny_tdil
+from conftest import tiny_cli, tiny_tdil
 
 
 # ------------------------------------------------------------------ PWIL reward
@@ -139,9 +139,7 @@ def test_cli_smoke(algo, tmp_path, point_demo_path, capsys):
 
     out = tmp_path / algo
     rc = main(["--env", "point", "--algo", algo, "--quiet", "--demo", str(point_demo_path),
-               "--out", str(out), "--steps", "528", "--set", "num_envs=4", "--set", "chunk_env_steps=200",
-               "--set", "eval_every=200", "--set", "warmup_steps=128", "--set", "episode_length=20",
-               "--set", "hidden_sizes=32,32", "--set", "disc_hidden_sizes=32,32", "--set", "batch_size=32"])
+               "--out", str(out), "--steps", "528", *tiny_cli()])
     assert rc == 0, capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["algo"] == algo and summary["variant"] == algo and summary["blind_return"] is None

@@ -12,11 +12,10 @@ import pytest
 
 from tdil_jax.checkpoint import Checkpointer
 
+from conftest import tiny_cli
+
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["--env", "point", "--quiet", "--set", "num_envs=4", "--set", "chunk_env_steps=200",
-        "--set", "eval_every=200", "--set", "warmup_steps=128", "--set", "episode_length=20",
-        "--set", "hidden_sizes=32,32", "--set", "disc_hidden_sizes=32,32", "--set", "batch_size=32",
-        "--set", "checkpoint_every=200"]
+TINY = ["--env", "point", "--quiet", *tiny_cli(checkpoint_every=200)]
 
 
 def cli(*args):

@@ -7,9 +7,9 @@ import numpy as np
 from tdil_jax import demos
 from tdil_jax.expert import main
 
-ARGS = ["--env", "point", "--quiet", "--set", "num_envs=4", "--set", "chunk_env_steps=200",
-        "--set", "eval_every=200", "--set", "warmup_steps=128", "--set", "episode_length=20",
-        "--set", "hidden_sizes=32,32", "--set", "batch_size=32", "--set", "checkpoint_every=200"]
+from conftest import tiny_cli
+
+ARGS = ["--env", "point", "--quiet", *tiny_cli(checkpoint_every=200)]
 
 
 def test_expert_trains_resumes_and_collects(tmp_path):

@@ -12,11 +12,10 @@ import numpy as np
 
 from tdil_jax.checkpoint import Checkpointer
 
+from conftest import tiny_cli
+
 ROOT = Path(__file__).resolve().parents[1]
-ARGS = ["-m", "tdil_jax.train", "--env", "point", "--quiet", "--set", "num_envs=4",
-        "--set", "chunk_env_steps=200", "--set", "eval_every=2000", "--set", "warmup_steps=128",
-        "--set", "episode_length=20", "--set", "hidden_sizes=32,32", "--set", "disc_hidden_sizes=32,32",
-        "--set", "batch_size=32", "--set", "checkpoint_every=200"]
+ARGS = ["-m", "tdil_jax.train", "--env", "point", "--quiet", *tiny_cli(eval_every=2000, checkpoint_every=200)]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
 
 

@@ -10,12 +10,15 @@ import pytest
 
 from tdil_jax.train import main
 
+from conftest import tiny_cli
+
 POINT = ["--env", "point", "--quiet"]
 
 
-def refused(capsys, argv, *words, out=None):
-    """Runs the CLI, checks rc 2, one stderr line (no banner) naming `words`, no --out dir."""
-    rc = main(argv)
+def refused(capsys, argv, *words, out=None, cli_main=main):
+    """Runs the CLI (train by default), checks rc 2, one stderr line (no banner) naming `words`,
+    no --out dir."""
+    rc = cli_main(argv)
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert rc == 2, err
@@ -139,6 +142,15 @@ def test_resume_garbage_config(capsys, tmp_path):
     assert sorted(p.name for p in run.rglob("*")) == before
 
 
+def test_resume_config_that_no_longer_validates(capsys, tmp_path):
+    run = tmp_path / "old"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"algo": "tdil+bc", "config": {"env": "point", "batch_size": 0}}))
+    before = sorted(p.name for p in run.rglob("*"))
+    refused(capsys, ["--resume", str(run), "--quiet"], "no longer validates", "batch_size")
+    assert sorted(p.name for p in run.rglob("*")) == before
+
+
 def test_resume_not_a_run(capsys, tmp_path):
     refused(capsys, ["--resume", str(tmp_path / "nothing"), "--quiet"], "not a run directory")
     assert not (tmp_path / "nothing").exists()
@@ -171,10 +183,7 @@ def test_sweep_of_a_setting_the_algorithm_does_not_use_is_refused(capsys, out, p
 
 # ------------------------------------------------------------------ NaN guard
 
-TINY = ["--env", "point", "--quiet", "--set", "num_envs=4", "--set", "chunk_env_steps=200",
-        "--set", "eval_every=200", "--set", "warmup_steps=128", "--set", "episode_length=20",
-        "--set", "hidden_sizes=32,32", "--set", "disc_hidden_sizes=32,32", "--set", "batch_size=32",
-        "--set", "checkpoint_every=200"]
+TINY = ["--env", "point", "--quiet", *tiny_cli(checkpoint_every=200)]
 
 
 def _poison_second_chunk(monkeypatch, what):
@@ -368,11 +377,7 @@ def test_cli_process_stderr_is_one_line(tmp_path, point_demo_path):
 def test_expert_bad_flags_refused(capsys, out, argv, words):
     from tdil_jax import expert
 
-    rc = expert.main([*argv, "--quiet", "--out", str(out)])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and len(err) == 1 and err[0].startswith("error: "), err
-    assert all(w.lower() in err[0].lower() for w in words), err
-    assert not out.exists()
+    refused(capsys, [*argv, "--quiet", "--out", str(out)], *words, out=out, cli_main=expert.main)
 
 
 def test_expert_resume_of_a_tdil_run_refused(capsys, tmp_path):
@@ -382,9 +387,7 @@ def test_expert_resume_of_a_tdil_run_refused(capsys, tmp_path):
     (run / "checkpoints").mkdir(parents=True)
     (run / "config.json").write_text(json.dumps({"algo": "tdil", "config": {"env": "point"}}))
     before = sorted(p.name for p in run.rglob("*"))
-    rc = expert.main(["--resume", str(run), "--quiet"])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and len(err) == 1 and "'tdil'" in err[0] and "not by this command" in err[0], err
+    refused(capsys, ["--resume", str(run), "--quiet"], "'tdil'", "not by this command", cli_main=expert.main)
     assert sorted(p.name for p in run.rglob("*")) == before
 
 

@@ -17,7 +17,7 @@ from tdil_jax import demos, sweep
 from tdil_jax.config import ConfigError, make_config
 from tdil_jax.tdil import make_tdil_trainer
 
-from conftest import tiny_tdil
+from conftest import tiny_cli, tiny_tdil
 
 R = 4          # runs in the batched fixture (divisible by the 4 simulated devices)
 CHUNKS = 2
@@ -167,7 +167,7 @@ _SHARDED_SCRIPT = textwrap.dedent("""
     assert jax.device_count() == 4, jax.devices()
     from tdil_jax import demos, sweep
     from tdil_jax.tdil import make_tdil_trainer
-    from conftest import tiny_tdil
+    from conftest import tiny_cli, tiny_tdil
     demo = demos.load({demo!r}, 1, obs_size=2, action_size=2)
     tr = make_tdil_trainer(tiny_tdil(**{eq!r}), demo)
     bt = sweep.make_batched(tr, {R})
@@ -285,9 +285,7 @@ def test_cli_seeds(point_demo_path, tmp_path, capsys):
 
     out = tmp_path / "sweep"
     rc = main(["--env", "point", "--demo", str(point_demo_path), "--steps", "528", "--out", str(out),
-               "--quiet", "--seeds", "2", "--set", "num_envs=4", "--set", "chunk_env_steps=200",
-               "--set", "eval_every=200", "--set", "warmup_steps=128", "--set", "episode_length=20",
-               "--set", "hidden_sizes=32,32", "--set", "disc_hidden_sizes=32,32", "--set", "batch_size=32"])
+               "--quiet", "--seeds", "2", *tiny_cli()])
     assert rc == 0
     rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
     assert {r["seed"] for r in rows} == {0, 1}

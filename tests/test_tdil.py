@@ -9,7 +9,7 @@ import pytest
 from tdil_jax import demos
 from tdil_jax.tdil import make_tdil_trainer
 
-from conftest import tiny_tdil
+from conftest import tiny_cli, tiny_tdil
 
 
 def callback_primitives(jaxpr) -> list[str]:
@@ -105,9 +105,7 @@ def test_cli_smoke(point_demo_path, tmp_path):
 
     out = tmp_path / "run"
     rc = main(["--env", "point", "--demo", str(point_demo_path), "--steps", "600", "--out", str(out),
-               "--quiet", "--set", "num_envs=4", "--set", "chunk_env_steps=200", "--set", "eval_every=200",
-               "--set", "warmup_steps=128", "--set", "episode_length=20", "--set", "hidden_sizes=32,32",
-               "--set", "disc_hidden_sizes=32,32", "--set", "batch_size=32", "--num-demos", "2"])
+               "--quiet", *tiny_cli(), "--num-demos", "2"])
     assert rc == 0
     rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["env_steps"] >= 600 and "eval/relative_reward" in rows[-1]
