@@ -23,6 +23,8 @@ def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> 
     p.add_argument("--seed", type=int, default=None, help="root seed")
     p.add_argument("--num-envs", type=int, default=None, help="parallel environments")
     p.add_argument("--config", default=None, help="YAML file of config overrides (see configs/)")
+    p.add_argument("--cpu", action="store_true",
+                   help="the CPU preset: settings affordable on a few CPU cores (tdil_jax.config.CPU_PRESET)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override one config field, e.g. --set batch_size=512 (repeatable)")
     p.add_argument("--out", default=None, help="run directory (default: runs/<env>-<algo>-seed<seed>)")
@@ -45,7 +47,7 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
     for k, attr in (("total_env_steps", "steps"), ("seed", "seed"), ("num_envs", "num_envs")):
         if getattr(args, attr, None) is not None:
             overrides[k] = getattr(args, attr)
-    cfg = make_config(args.env or args.default_env, overrides)
+    cfg = make_config(args.env or args.default_env, overrides, cpu=getattr(args, "cpu", False))
     if args.num_envs is not None and "updates_per_env_step" not in overrides:
         # keep a whole number of updates per iteration when only num_envs changes
         import dataclasses
@@ -56,7 +58,7 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
 
 
 # flags that set the run's config: with --resume the run's own config.json rules instead
-_CONFIG_FLAGS = ("env", "seed", "num_envs", "config", "set", "out", "algo", "variant", "demo", "num_demos",
+_CONFIG_FLAGS = ("env", "seed", "num_envs", "config", "cpu", "set", "out", "algo", "variant", "demo", "num_demos",
                  "alpha", "beta", "no_hard_negatives", "reward_path", "seeds", "sweep")
 
 

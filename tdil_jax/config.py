@@ -205,6 +205,23 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+# Settings affordable on a CPU of a few cores (`--cpu`, issue #22), applied over the env's
+# preset. Each differs from the reference (SPEC §1-7) for throughput only; docs/FIDELITY.md
+# and bench/results/hopper_cpu/ give the reasons and the measured speed.
+CPU_PRESET: dict[str, Any] = dict(
+    total_env_steps=200_000,
+    num_envs=4,                      # ref. 1: four envs per iteration amortise the env-step overhead
+    updates_per_env_step=1.0,        # as the reference
+    batch_size=64,                   # ref. 256: SAC and D updates 4x cheaper
+    hidden_sizes=(256, 256),         # ref. 3x256: the shipped demos' experts used 2x256; half the SAC cost
+    disc_hidden_sizes=(256, 256),    # ref. 3x256: one hidden matmul per (s', s_e) pair instead of two
+    reward_path="split_bf16",        # bf16 hidden matmuls: 2x fp32 on an avx512_bf16 CPU, within 2 % of faithful
+    relabel_every=12_500,            # amortised R_TDIL: stored at insert; buffer + demo relabelled every 50k env steps
+    buffer_size=200_000,             # ref. 1e6: the run's length, so nothing is dropped either way
+    warmup_steps=2000, chunk_env_steps=5000, eval_every=10_000, eval_episodes=5, checkpoint_every=20_000,
+)
+
+
 def field_types() -> dict[str, Any]:
     hints = typing.get_type_hints(Config)
     return {f.name: hints[f.name] for f in dataclasses.fields(Config)}
@@ -248,13 +265,14 @@ def coerce(name: str, value: Any) -> Any:
         raise ConfigError(f"config field '{name}': {value!r} is not a valid {tname}") from None
 
 
-def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None) -> Config:
-    """The preset for `env` with `overrides` applied (values coerced and validated)."""
+def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None, *, cpu: bool = False) -> Config:
+    """The preset for `env` (with `CPU_PRESET` over it if `cpu`) and `overrides` applied
+    (values coerced and validated)."""
     from tdil_jax.envs import KNOWN_ENVS
 
     if env not in KNOWN_ENVS:
         raise ConfigError(f"unknown environment {env!r}; known: {', '.join(KNOWN_ENVS)}")
-    values: dict[str, Any] = {"env": env, **PRESETS.get(env, {})}
+    values: dict[str, Any] = {"env": env, **PRESETS.get(env, {}), **(CPU_PRESET if cpu else {})}
     for k, v in (overrides or {}).items():
         values[k] = coerce(k, v)
     return Config(**values)

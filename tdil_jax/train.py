@@ -19,7 +19,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from tdil_jax import cli, demos, loop
+from tdil_jax import cli, cpu_note, demos, loop
 from tdil_jax.checkpoint import write_json
 from tdil_jax.envs import BatchedEnv, make_env
 from tdil_jax.algorithms import make_trainer
@@ -42,6 +42,15 @@ def load_demo(cfg):
     demo = demos.load(cfg.demo or cfg.env, cfg.num_demos, obs_size=b.obs_size, action_size=b.action_size,
                       env=cfg.env)
     return env, demo
+
+
+def print_cpu_note(cfg, env_and_demo, cpu_preset: bool = False) -> None:
+    """On a machine without an accelerator, one line: how long this run would take here, and
+    the flags of a short look (tdil_jax.cpu_note)."""
+    demo = env_and_demo[1]
+    note = cpu_note.cpu_note(cfg, demo.obs_size, demo.action_size, demo.next_obs, cpu_preset=cpu_preset)
+    if note:
+        print(note, file=sys.stderr, flush=True)
 
 
 def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_demo=None):
@@ -131,6 +140,7 @@ def _main(args) -> int:
     path = f", reward path {cfg.reward_path}" if cfg.algo == "tdil" else ""
     print(f"tdil: {cfg.method} on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs"
           f"{path} -> {out}", file=sys.stderr)
+    print_cpu_note(cfg, env_and_demo, args.cpu)
     res, s = run_tdil(cfg, out, quiet=args.quiet, resume=bool(args.resume), env_and_demo=env_and_demo)
     def fmt(v):
         return "n/a" if v is None else f"{v:.1f}"
@@ -162,6 +172,7 @@ def _main_sweep(args) -> int:
     print(f"tdil: {cfg.method} on {cfg.env}, {n_runs} runs ({seeds} seeds"
           f"{'' if parsed is None else f' x {parsed[0]}=' + ','.join(f'{v:g}' for v in parsed[1])}) in one "
           f"program, {cfg.total_env_steps:,} env steps each -> {out}", file=sys.stderr)
+    print_cpu_note(cfg, env_and_demo, args.cpu)
     sweep.run_sweep(cfg, out, seeds=seeds, sweep=parsed, quiet=args.quiet, env_and_demo=env_and_demo)
     return 0
 

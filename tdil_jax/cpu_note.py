@@ -1,0 +1,136 @@
+"""What a CPU user is told before the first chunk: how long the configured run would take here.
+
+The estimate is SPEC's cost model, priced on this machine: the FLOPs of one gradient update
+(SAC's critic, expert-critic, actor and BC steps, the D step on 3B pairs, and R_TDIL for
+2 batches x N expert states, or per inserted transition plus the periodic whole-buffer
+relabel when `relabel_every` > 0) divided by rates measured here in about a second: a
+jitted forward+backward of an MLP of the run's sizes, and the run's reward path on a block
+of (s', s_e) pairs. Physics and compile are left out (both small next to the learning on
+MJX tasks at these sizes); the progress bar's ETA, measured chunk by chunk, is the real one.
+"""
+
+from __future__ import annotations
+
+import time
+
+import jax
+import jax.numpy as jnp
+
+from tdil_jax.config import Config
+
+# the `--cpu` short look: env steps that finish in about 10 minutes on a 2-core CPU (measured,
+# bench/results/hopper_cpu/short_look.json)
+SHORT_LOOK_STEPS = 30_000
+
+
+def mlp_flops(d_in: int, hidden, d_out: int) -> int:
+    sizes = [d_in, *hidden, d_out]
+    return sum(2 * a * b for a, b in zip(sizes[:-1], sizes[1:]))
+
+
+def pair_flops(cfg: Config, obs_size: int) -> int:
+    """FLOPs of D on one (s', s_e) pair on the run's reward path (split: first layer shared)."""
+    full = mlp_flops(2 * obs_size, cfg.disc_hidden_sizes, 1)
+    if cfg.reward_path == "faithful":
+        return full
+    return full - 2 * 2 * obs_size * cfg.disc_hidden_sizes[0]
+
+
+def update_costs(cfg: Config, obs_size: int, action_size: int, n_expert: int) -> dict:
+    """Per gradient update: MLP FLOPs (SAC + D, forward+backward counted as 3x forward) and
+    reward pairs (D on (s', s_e) pairs), averaged over the run."""
+    B, H = cfg.batch_size, cfg.hidden_sizes
+    fa = mlp_flops(obs_size, H, 2 * action_size)
+    fc = 2 * mlp_flops(obs_size + action_size, H, 1)          # twin critic
+    fd = mlp_flops(2 * obs_size, cfg.disc_hidden_sizes, 1)
+    critic = B * (3 * fc + fa + fc)                             # grads of Q, next action, target Q
+    actor = B * (3 * fa + 3 * fc)
+    tdil = cfg.algo == "tdil"
+    mlp = critic + actor
+    if tdil:
+        mlp += (critic if cfg.expert_critic_step else 0) + 3 * B * 3 * fd
+        mlp += B * 3 * fa if cfg.effective_bc_weight > 0 else 0
+    pairs = 0.0
+    if tdil:
+        G = cfg.updates_per_iteration
+        if cfg.relabel_every > 0:
+            pairs = cfg.num_envs * n_expert / G
+            every = cfg.relabel_every * cfg.num_envs                    # env steps between relabels
+            relabels = range(cfg.warmup_steps, cfg.total_env_steps, every)
+            rows = sum(min(at, cfg.buffer_size) + n_expert for at in relabels)
+            pairs += rows * n_expert / max(_updates(cfg), 1)
+        else:
+            pairs = 2 * B * n_expert
+    return {"mlp_flops": float(mlp), "reward_pairs": float(pairs)}
+
+
+def _updates(cfg: Config) -> int:
+    return max(cfg.total_env_steps - cfg.warmup_steps, 0) * cfg.updates_per_iteration // cfg.num_envs
+
+
+def _median_s(fn, reps: int = 3) -> float:
+    jax.block_until_ready(fn())
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        jax.block_until_ready(fn())
+        ts.append(time.perf_counter() - t)
+    return sorted(ts)[len(ts) // 2]
+
+
+def measured_rates(cfg: Config, obs_size: int, expert_next_obs) -> dict:
+    """MLP FLOP/s (forward+backward at the run's batch and sizes) and reward pairs/s here."""
+    from tdil_jax import rewards
+    from tdil_jax.networks import MLP, PairDiscriminator
+
+    net = MLP(tuple(cfg.hidden_sizes), 1)
+    x = jax.random.normal(jax.random.PRNGKey(0), (cfg.batch_size, obs_size))
+    p = net.init(jax.random.PRNGKey(1), x)
+    g = jax.jit(jax.grad(lambda p, x: jnp.sum(net.apply(p, x) ** 2)))
+    mlp_rate = 3 * cfg.batch_size * mlp_flops(obs_size, cfg.hidden_sizes, 1) / _median_s(lambda: g(p, x))
+    disc = PairDiscriminator(tuple(cfg.disc_hidden_sizes))
+    e = jnp.asarray(expert_next_obs)
+    dp = disc.init(jax.random.PRNGKey(2), e[:1], e[:1])
+    rows = 64
+    xs = e[jnp.arange(rows) % e.shape[0]] + 0.01
+    r = jax.jit(lambda p, x, e: rewards.tdil_reward(disc.apply, p, x, e, cfg.reward_path))
+    pair_rate = rows * e.shape[0] / _median_s(lambda: r(dp, xs, e))
+    return {"mlp_flops_per_s": mlp_rate, "pairs_per_s": pair_rate}
+
+
+def estimate_seconds(cfg: Config, obs_size: int, action_size: int, n_expert: int, rates: dict) -> float:
+    """Wall clock of the run's updates on this machine by the cost model (physics, compile excluded)."""
+    c = update_costs(cfg, obs_size, action_size, n_expert)
+    per_update = c["mlp_flops"] / rates["mlp_flops_per_s"] + c["reward_pairs"] / rates["pairs_per_s"]
+    return per_update * _updates(cfg)
+
+
+def fmt_duration(s: float) -> str:
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.0f} min"
+    if s < 3 * 86400:
+        return f"{s / 3600:.1f} h"
+    return f"{s / 86400:.0f} days"
+
+
+def is_mjx_task(env: str) -> bool:
+    from tdil_jax.envs import PROBE_ENVS
+
+    return env not in PROBE_ENVS
+
+
+def cpu_note(cfg: Config, obs_size: int, action_size: int, expert_next_obs, *, cpu_preset: bool = False,
+             backend: str | None = None) -> str | None:
+    """The one-line CPU note, or None on an accelerator or for the cheap test envs."""
+    if (backend or jax.default_backend()) != "cpu" or not is_mjx_task(cfg.env):
+        return None
+    n = int(expert_next_obs.shape[0]) if cfg.algo == "tdil" else 0
+    rates = measured_rates(cfg, obs_size, expert_next_obs if n else jnp.zeros((1, obs_size)))
+    est = estimate_seconds(cfg, obs_size, action_size, n, rates)
+    look = f"python -m tdil_jax.train --env {cfg.env} --cpu --steps {SHORT_LOOK_STEPS}"
+    what = "the --cpu preset" if cpu_preset else "these settings"
+    return (f"note: no GPU here, this is a CPU run: {cfg.total_env_steps:,} env steps at {what} would take "
+            f"about {fmt_duration(est)} on this machine (cost model, compile excluded; the progress bar's ETA "
+            f"is measured); for a short look that ends in about 10 minutes on 2 cores: {look}. Carrying on.")
