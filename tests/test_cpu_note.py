@@ -1,0 +1,66 @@
+"""The CPU note: one line before training on a machine without a GPU, priced by the cost model."""
+
+import dataclasses
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tdil_jax import cpu_note
+from tdil_jax.config import make_config
+
+EXPERT = np.random.default_rng(0).normal(size=(40, 11)).astype(np.float32)  # a 40-state stand-in demo
+
+
+def test_cost_model_counts_reward_pairs_per_path():
+    cfg = make_config("hopper")
+    c = cpu_note.update_costs(cfg, 11, 3, 1000)
+    assert c["reward_pairs"] == 2 * cfg.batch_size * 1000  # 2 batches x N expert states per update
+    cpu = make_config("hopper", cpu=True)
+    a = cpu_note.update_costs(cpu, 11, 3, 1000)
+    # amortised: N pairs per inserted transition plus the relabels, far below the per-batch path
+    assert cpu.num_envs * 1000 / cpu.updates_per_iteration <= a["reward_pairs"] < 2 * cpu.batch_size * 1000
+    assert cpu_note.update_costs(dataclasses.replace(cfg, algo="bc"), 11, 3, 1000)["reward_pairs"] == 0
+    # the split path skips the per-pair first layer
+    assert cpu_note.pair_flops(dataclasses.replace(cfg, reward_path="split"), 11) < cpu_note.pair_flops(cfg, 11)
+
+
+def test_estimate_scales_with_the_run():
+    rates = {"mlp_flops_per_s": 1e10, "pairs_per_s": 1e6}
+    short = cpu_note.estimate_seconds(make_config("hopper", {"total_env_steps": 100_000}), 11, 3, 1000, rates)
+    long = cpu_note.estimate_seconds(make_config("hopper", {"total_env_steps": 1_000_000}), 11, 3, 1000, rates)
+    assert long > 9 * short > 0
+
+
+def test_note_only_for_mjx_tasks_on_cpu():
+    assert cpu_note.cpu_note(make_config("point"), 2, 2, EXPERT[:, :2]) is None
+    assert cpu_note.cpu_note(make_config("hopper"), 11, 3, EXPERT, backend="gpu") is None
+    note = cpu_note.cpu_note(make_config("hopper"), 11, 3, EXPERT)
+    assert "\n" not in note and "CPU run" in note
+    assert f"--cpu --steps {cpu_note.SHORT_LOOK_STEPS}" in note
+    assert any(u in note for u in (" min", " h ", " days", " s "))
+
+
+def test_train_cli_prints_the_note_before_training(tmp_path):
+    """From a fresh process, the hopper command says so within two minutes (here: before compile)."""
+    env = {**os.environ, "MUJOCO_GL": "disable"}
+    t0 = time.time()
+    p = subprocess.Popen([sys.executable, "-m", "tdil_jax.train", "--env", "hopper", "--quiet",
+                          "--out", str(tmp_path / "run")], stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        lines = []
+        for line in p.stderr:
+            lines.append(line)
+            if line.startswith("note:"):
+                break
+        elapsed = time.time() - t0
+    finally:
+        p.kill()
+        p.wait()
+    notes = [ln for ln in lines if ln.startswith("note:")]
+    assert len(notes) == 1, "".join(lines)
+    assert "CPU run" in notes[0] and "python -m tdil_jax.train --env hopper --cpu --steps" in notes[0]
+    assert elapsed < 120
