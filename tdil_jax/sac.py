@@ -1,4 +1,5 @@
-"""Soft actor-critic (SPEC §6) as pure functions over one `SACState` pytree.
+"""Soft actor-critic (SPEC §6): losses as pure functions of the parameters each one reads
+(as Brax's `make_losses`), update steps that read and write one `SACState` pytree.
 
 Losses (Haarnoja et al., 2018):
   critic  L_Q  = 1/2 sum_i E[(Q_i(s,a) - y)^2],  y = r + gamma (1 - d) (min_i Qbar_i(s',a') - alpha log pi(a'|s'))
@@ -94,39 +95,43 @@ class SAC:
         mean, _ = self.actor.apply(actor_params, obs)
         return deterministic_action(mean)
 
-    # Losses ---------------------------------------------------------------------------
-    def critic_loss(self, critic_params, sac: SACState, batch: Transition, reward, key, hp):
-        mean, log_std = self.actor.apply(sac.actor_params, batch.next_obs)
+    # Losses: each takes the parameters it reads, the differentiated ones first ----------
+    def critic_loss(self, critic_params, target_critic_params, actor_params, alpha, batch: Transition,
+                    reward, key, gamma):
+        """L_Q against the target y from the target critics and a fresh next action."""
+        mean, log_std = self.actor.apply(actor_params, batch.next_obs)
         next_a, next_logp = sample_action(mean, log_std, key)
-        next_q = jnp.min(self.critic.apply(sac.target_critic_params, batch.next_obs, next_a), -1)
-        alpha = jnp.exp(sac.log_alpha)
+        next_q = jnp.min(self.critic.apply(target_critic_params, batch.next_obs, next_a), -1)
         cont = 1.0 if self.bootstrap_terminal else 1.0 - batch.terminated.astype(jnp.float32)
-        y = jax.lax.stop_gradient(reward + hp["gamma"] * cont * (next_q - alpha * next_logp))
+        y = jax.lax.stop_gradient(reward + gamma * cont * (next_q - alpha * next_logp))
         q = self.critic.apply(critic_params, batch.obs, batch.action)
         loss = 0.5 * jnp.sum(jnp.mean((q - y[:, None]) ** 2, axis=0))
         return loss, {"q": jnp.mean(q), "target_q": jnp.mean(y)}
 
-    def actor_loss(self, actor_params, sac: SACState, obs, key, weights):
+    def actor_loss(self, actor_params, critic_params, alpha, obs, key, weights):
+        """L_pi on `obs`, each state weighted by `weights` (None: equally)."""
         mean, log_std = self.actor.apply(actor_params, obs)
         a, logp = sample_action(mean, log_std, key)
-        q = jnp.min(self.critic.apply(sac.critic_params, obs, a), -1)
-        alpha = jnp.exp(sac.log_alpha)
+        q = jnp.min(self.critic.apply(critic_params, obs, a), -1)
         return _wmean(alpha * logp - q, weights), {"logp": _wmean(logp, weights)}
 
     def alpha_loss(self, log_alpha, logp):
+        """L_a from the actor step's mean log-probability."""
         return -log_alpha * jax.lax.stop_gradient(logp + self.target_entropy), {}
 
     # Update steps ---------------------------------------------------------------------
     def critic_step(self, sac: SACState, batch: Transition, key, hp, reward=None):
         reward = batch.reward if reward is None else reward
         params, opt, loss, aux = grad_step(self.critic_loss, sac.critic_params, sac.critic_opt_state,
-                                           self.critic_opt, sac, batch, reward, key, hp)
+                                           self.critic_opt, sac.target_critic_params, sac.actor_params,
+                                           jnp.exp(sac.log_alpha), batch, reward, key, hp["gamma"])
         return sac.replace(critic_params=params, critic_opt_state=opt), {"critic_loss": loss, **aux}
 
     def actor_alpha_step(self, sac: SACState, obs, key, weights=None):
         """Actor step, then the temperature step on the same states' log-probabilities."""
         params, opt, loss, aux = grad_step(self.actor_loss, sac.actor_params, sac.actor_opt_state,
-                                           self.actor_opt, sac, obs, key, weights)
+                                           self.actor_opt, sac.critic_params, jnp.exp(sac.log_alpha), obs,
+                                           key, weights)
         log_alpha, a_opt, a_loss, _ = grad_step(self.alpha_loss, sac.log_alpha, sac.alpha_opt_state,
                                                 self.alpha_opt, aux["logp"])
         sac = sac.replace(actor_params=params, actor_opt_state=opt, log_alpha=log_alpha,
