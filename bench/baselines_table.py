@@ -23,11 +23,11 @@ import jax
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax.checkpoint import write_json  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
+from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.expert import package_versions  # noqa: E402
+from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.sweep import run_sweep  # noqa: E402
-from tdil_jax.train import load_demo  # noqa: E402
 
 METHODS = {"BC": {"algo": "bc"}, "GAIL": {"algo": "gail"}, "PWIL": {"algo": "pwil"},
            "TDIL+BC": {"algo": "tdil", "variant": "tdil+bc"}, "TDIL+IRL": {"algo": "tdil", "variant": "tdil+irl"}}
@@ -58,7 +58,7 @@ def main():
     for name in args.methods.split(","):
         cfg = make_config(args.env, {**overrides, **METHODS[name], "demo": args.demo,
                                      "total_env_steps": args.steps})
-        env_and_demo = env_and_demo or load_demo(cfg)
+        env_and_demo = env_and_demo or load_for(cfg)
         t0 = time.time()
         res = run_sweep(cfg, Path(args.runs_dir) / name, seeds=args.seeds, quiet=True, env_and_demo=env_and_demo)
         entry = res["table"][0]

@@ -36,13 +36,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax import buffer as buffer_lib  # noqa: E402
 from tdil_jax import rewards as rewards_lib  # noqa: E402
-from tdil_jax.checkpoint import write_json  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
+from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.envs import BatchedEnv, make_env  # noqa: E402
 from tdil_jax.expert import package_versions  # noqa: E402
+from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.sweep import make_batched, run_keys  # noqa: E402
 from tdil_jax.tdil import TDIL, make_tdil_trainer, sample_expert  # noqa: E402
-from tdil_jax.train import load_demo  # noqa: E402
 from tdil_jax.trainer import make_sac_trainer  # noqa: E402
 
 BRAX_SETTINGS = dict(num_envs=128, batch_size=512, updates_per_env_step=0.5)
@@ -348,7 +348,7 @@ def main():
         save()
     if "tdil" in only or "seeds" in only:
         base = make_config(args.env, {"demo": args.demo, **tiny})
-        env, demo = load_demo(base)
+        env, demo = load_for(base)
         n = base.num_envs
         fast = dataclasses.replace(base, chunk_env_steps=n * args.chunk_iterations,
                                    eval_every=n * args.chunk_iterations)

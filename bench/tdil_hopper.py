@@ -24,11 +24,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax import rewards  # noqa: E402
-from tdil_jax.checkpoint import write_json  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
+from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.expert import package_versions  # noqa: E402
+from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
-from tdil_jax.train import load_demo, run_tdil  # noqa: E402
+from tdil_jax.train import run_tdil  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from perf import _mlp_flops, median_s as _median_time  # noqa: E402
@@ -89,7 +90,7 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     rec = {"card": jax.devices()[0].device_kind, "commit": os.environ.get("TDIL_COMMIT", "unknown"),
            "command": " ".join(sys.argv), "versions": package_versions(), "config": cfg.to_dict()}
-    env, demo = load_demo(cfg)
+    env, demo = load_for(cfg)
     rec["demo_return"] = float(np.mean(demo.episode_return))
     path_json = out / f"tdil_{args.env}.json"
     if args.paths:

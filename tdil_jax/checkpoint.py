@@ -1,59 +1,14 @@
-"""Orbax checkpoints of the whole train state and of policies, plus atomic JSON writes."""
+"""Orbax checkpoints of the whole train state and of policies."""
 
 from __future__ import annotations
 
-import contextlib
-import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Optional
 
 import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | Path, suffix: str = ".tmp"):
-    """Yields a temp path beside `path`; on success it is renamed onto `path` (mode 0644),
-    on error removed: readers never see a half-written file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=suffix)
-    os.close(fd)
-    try:
-        yield tmp
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def write_json(path: str | Path, obj: Any) -> Path:
-    """Writes JSON atomically (see `atomic_path`)."""
-    with atomic_path(path) as tmp, open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True, default=_json_default)
-        f.write("\n")
-    return Path(path)
-
-
-def _json_default(o):
-    try:
-        import numpy as np
-
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-    except ImportError:
-        pass
-    if isinstance(o, (Path,)):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
 def _leaf_key(i: int) -> str:

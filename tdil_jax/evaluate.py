@@ -19,10 +19,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax import cli
-from tdil_jax.checkpoint import Checkpointer, write_json
+from tdil_jax import cli, demos
+from tdil_jax.checkpoint import Checkpointer
 from tdil_jax.config import VARIANTS
 from tdil_jax.envs import BatchedEnv, make_env
+from tdil_jax.io import write_json
+from tdil_jax.metrics import BLIND_KEY, eval_row
 from tdil_jax.networks import PairDiscriminator
 from tdil_jax.rollout import make_evaluator, rollout_sim_states
 from tdil_jax.sac import SAC
@@ -77,8 +79,7 @@ def _main(args) -> int:
     score_fn, score_params, expert_score = None, None, None
     if "disc" in params:
         from tdil_jax.tdil import TDIL
-        from tdil_jax.train import load_demo
-        _, demo = load_demo(cfg)
+        _, demo = demos.load_for(cfg)
         tdil = TDIL(cfg, b.obs_size, b.action_size)
         score_fn = tdil.score
         score_params = (params["disc"], jnp.asarray(demo.next_obs))
@@ -86,17 +87,21 @@ def _main(args) -> int:
     evaluate = jax.jit(make_evaluator(env, args.episodes, cfg.episode_length, sac.act_deterministic,
                                       score_fn=score_fn))
     ev = jax.device_get(evaluate(params["actor"], jax.random.PRNGKey(args.seed), score_params))
+    if expert_score is not None:
+        ev["expert_score"] = expert_score
+    row = eval_row(ev)
     rets = np.asarray(ev["return"])
     result = {"run_dir": str(run), "which": args.which, "env_steps": step, "episodes": args.episodes,
-              "seed": args.seed, "returns": rets.tolist(), "mean_return": float(rets.mean()),
-              "std_return": float(rets.std())}
+              "seed": args.seed, "returns": rets.tolist(), "mean_return": row["eval/return"],
+              "std_return": row["eval/return_std"]}
     print(f"{cfg.env} {args.which} policy (env step {step}): return {rets.mean():.1f} ± {rets.std():.1f} "
           f"over {args.episodes} episodes")
     print("returns: " + " ".join(f"{r:.1f}" for r in rets))
     if expert_score:
-        rel = float(np.mean(ev["score"])) / expert_score
-        result.update(relative_reward=rel, tdil_return=float(np.mean(ev["score"])), expert_score=expert_score)
-        print(f"relative reward: {rel:.3f} (agent {np.mean(ev['score']):.1f} / expert {expert_score:.1f})")
+        result.update(relative_reward=row[BLIND_KEY], tdil_return=row["eval/tdil_return"],
+                      expert_score=expert_score)
+        print(f"relative reward: {row[BLIND_KEY]:.3f} (agent {row['eval/tdil_return']:.1f} / "
+              f"expert {expert_score:.1f})")
     if args.video:
         if getattr(getattr(env, "sys", None), "mj_model", None) is None:
             raise cli.UsageError(f"--video: {cfg.env} has no MuJoCo model to render; use an MJX env")

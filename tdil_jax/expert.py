@@ -16,7 +16,8 @@ import jax
 import numpy as np
 
 from tdil_jax import cli, demos, loop
-from tdil_jax.checkpoint import Checkpointer, write_json
+from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.io import write_json
 from tdil_jax.envs import env_kwargs
 from tdil_jax.rollout import collect_episodes
 from tdil_jax.trainer import make_sac_trainer

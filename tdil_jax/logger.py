@@ -1,4 +1,4 @@
-"""Host-side metric sinks: JSONL/CSV/TensorBoard logging, a progress bar, plots.
+"""Host-side metric sinks: JSONL/CSV/TensorBoard logging and a progress bar (curves: `plots`).
 
 Everything here runs on the host between jitted training chunks, never inside
 ``jit``. Metric values may be Python numbers, numpy arrays or jax scalars;
@@ -17,16 +17,14 @@ import json
 import math
 import os
 import pathlib
-import tempfile
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import tqdm
 
-__all__ = ["MetricsLogger", "read_jsonl", "Progress", "format_postfix", "plot_curves", "band_curves",
-           "plot_bands"]
+__all__ = ["MetricsLogger", "read_jsonl", "Progress", "format_postfix", "format_value"]
 
 _RESERVED = ("step", "seed")
 
@@ -220,12 +218,13 @@ def read_jsonl(path: str | os.PathLike) -> list[dict]:
     return rows
 
 
-def _short(value: Any) -> str:
+def format_value(value: Any) -> str:
+    """A number short for a bar or a label: ``3012.4``, ``0.93``, ``1.5e+07``; sequences joined with ``/``."""
     if isinstance(value, str):
         return value
     arr = np.asarray(value)
     if arr.ndim > 0:
-        return "/".join(_short(v) for v in arr.ravel().tolist())
+        return "/".join(format_value(v) for v in arr.ravel().tolist())
     if arr.dtype.kind in "iub":
         return str(int(arr))
     v = float(arr)
@@ -247,7 +246,7 @@ def format_postfix(metrics: Mapping[str, Any]) -> str:
     Returns:
       The space-separated ``name=value`` string.
     """
-    return " ".join(f"{k}={_short(v)}" for k, v in metrics.items() if v is not None)
+    return " ".join(f"{k}={format_value(v)}" for k, v in metrics.items() if v is not None)
 
 
 class Progress:
@@ -316,242 +315,3 @@ class Progress:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def _finite(value: Any) -> float | None:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
-
-
-def _curve(rows: Iterable[Mapping[str, Any]], x: str, y: str) -> tuple[np.ndarray, np.ndarray]:
-    """Sorted (x, y) points of rows that have both keys; a repeated x keeps the last."""
-    points: dict[float, float] = {}
-    for row in rows:
-        xv, yv = _finite(row.get(x)), _finite(row.get(y))
-        if xv is not None and yv is not None:
-            points[xv] = yv
-    xs = np.asarray(sorted(points), float)
-    return xs, np.asarray([points[v] for v in xs], float)
-
-
-def _mean_curve(curves: Sequence[tuple[np.ndarray, np.ndarray]]):
-    """Mean and std of curves, interpolated on the union of x in their common range."""
-    lo = max(c[0][0] for c in curves)
-    hi = min(c[0][-1] for c in curves)
-    grid = np.unique(np.concatenate([c[0] for c in curves]))
-    grid = grid[(grid >= lo) & (grid <= hi)]
-    if grid.size == 0:
-        return None
-    vals = np.stack([np.interp(grid, xs, ys) for xs, ys in curves])
-    return grid, vals.mean(0), vals.std(0)
-
-
-def plot_curves(
-    rows: Sequence[Mapping[str, Any]],
-    out_png: str | os.PathLike,
-    *,
-    x: str = "env_steps",
-    ys: Sequence[str] = ("eval/return",),
-    title: str | None = None,
-    reference: float | Mapping[str, float] | None = None,
-) -> pathlib.Path:
-    """Plots metric curves to a PNG, written atomically.
-
-    One subplot per key of ``ys`` that some row has. If rows carry a ``seed``
-    key, each seed gets a thin line and the mean over seeds (± std, on the
-    x range all seeds cover) a thick one.
-
-    Args:
-      rows: metric rows, e.g. from :func:`read_jsonl`.
-      out_png: output path; its directory is created if needed.
-      x: key of the x axis.
-      ys: keys to plot; an entry may be a tuple of keys drawn in one subplot.
-      title: optional figure title.
-      reference: value drawn as a dashed horizontal line labelled "demo" (e.g.
-        the demo return) in every subplot, or a dict y key -> value for
-        chosen subplots only.
-
-    Returns:
-      The path of the PNG.
-
-    Raises:
-      ValueError: if no row has ``x`` together with any key of ``ys``.
-    """
-    # Figure + Agg canvas directly: never touches pyplot's global backend/state.
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    rows = list(rows)
-    seeded = any("seed" in r for r in rows)
-    groups: dict[Any, list] = {}
-    for r in rows:
-        groups.setdefault(r.get("seed") if seeded else None, []).append(r)
-    panels = [(y,) if isinstance(y, str) else tuple(y) for y in ys]
-    has = lambda y: any(_curve(g, x, y)[0].size for g in groups.values())
-    present = [tuple(y for y in panel if has(y)) for panel in panels]
-    present = [panel for panel in present if panel]
-    if not present:
-        have = sorted({k for r in rows for k in r})
-        raise ValueError(f"no rows with {x!r} and any of {list(ys)}; keys present: {have}")
-
-    fig = Figure(figsize=(7.0, 2.8 * len(present) + 0.6), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(len(present), 1, sharex=True, squeeze=False)[:, 0]
-    for ax, panel in zip(axes, present):
-        for j, y in enumerate(panel):
-            curves = [(s, _curve(g, x, y)) for s, g in sorted(groups.items(), key=lambda kv: str(kv[0]))]
-            curves = [(s, c) for s, c in curves if c[0].size]
-            if seeded:
-                if len(panel) == 1:
-                    for i, (s, (xs, yv)) in enumerate(curves):
-                        ax.plot(xs, yv, color=f"C{i % 10}", lw=1.0, alpha=0.55,
-                                marker="." if xs.size < 30 else None, label=f"seed {s}")
-                mean = _mean_curve([c for _, c in curves]) if len(curves) > 1 else None
-                if mean is not None:
-                    gx, mu, sd = mean
-                    color = "k" if len(panel) == 1 else f"C{j % 10}"
-                    ax.fill_between(gx, mu - sd, mu + sd, color=color, alpha=0.12, lw=0)
-                    ax.plot(gx, mu, color=color, lw=2.0,
-                            label=f"{'' if len(panel) == 1 else y + ' '}mean ({len(curves)} seeds)")
-            else:
-                xs, yv = curves[0][1]
-                ax.plot(xs, yv, color=f"C{j % 10}", lw=1.5, marker="." if xs.size < 30 else None, label=y)
-            ref = reference.get(y) if isinstance(reference, Mapping) else reference
-            if ref is not None:
-                ax.axhline(float(ref), color="tab:red", ls="--", lw=1.2, label="demo")
-                ax.update_datalim([(ax.dataLim.x0, float(ref))])  # keep the line inside the y margins
-                ax.autoscale_view()
-        ax.set_ylabel(panel[0] if len(panel) == 1 else ", ".join(p.split("/")[-1] for p in panel))
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize="small")
-    axes[-1].set_xlabel(x)
-    if title:
-        fig.suptitle(title)
-    return _save_png(fig, out_png)
-
-
-def _save_png(fig, out_png: str | os.PathLike) -> pathlib.Path:
-    """Writes a figure to a PNG atomically (temp file + rename); creates the directory."""
-    out = pathlib.Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=110)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return out
-
-
-def _sort_key(value: Any):
-    v = _finite(value)
-    return (0, v, "") if v is not None else (1, 0.0, str(value))
-
-
-def band_curves(
-    rows: Iterable[Mapping[str, Any]],
-    *,
-    by: str | None = None,
-    x: str = "env_steps",
-    y: str = "eval/normalized_return",
-) -> dict[Any, tuple[np.ndarray, np.ndarray, np.ndarray, int]]:
-    """Mean and std over seeds of one metric, for each value of a grouping column.
-
-    Rows are grouped by ``row[by]`` (e.g. ``"sweep/beta"`` in the rows of a sweep's
-    ``metrics.jsonl``; ``None``: one group), then by ``row["seed"]``. Each seed's curve is
-    interpolated on the x values of the range that all seeds of its group cover, as in
-    :func:`plot_curves`. A group of one seed has std 0. Rows without ``x`` or ``y`` are
-    skipped, and so are groups with no such row or whose seeds share no x range.
-
-    Args:
-      rows: metric rows, e.g. from :func:`read_jsonl`.
-      by: key of the grouping column, or ``None``.
-      x: key of the x axis.
-      y: key of the metric.
-
-    Returns:
-      ``{group value: (xs, mean, std, number of seeds)}``, in ascending order of value
-      (numbers first).
-    """
-    groups: dict[Any, dict[Any, list]] = {}
-    for r in rows:
-        groups.setdefault(None if by is None else r.get(by), {}).setdefault(r.get("seed"), []).append(r)
-    out = {}
-    for value in sorted(groups, key=_sort_key):
-        curves = [_curve(g, x, y) for _, g in sorted(groups[value].items(), key=lambda kv: str(kv[0]))]
-        curves = [c for c in curves if c[0].size]
-        if not curves:
-            continue
-        mean = _mean_curve(curves)
-        if mean is not None:
-            out[value] = (*mean, len(curves))
-    return out
-
-
-def plot_bands(
-    rows: Sequence[Mapping[str, Any]],
-    out_png: str | os.PathLike,
-    *,
-    by: str | None = None,
-    x: str = "env_steps",
-    y: str = "eval/normalized_return",
-    title: str | None = None,
-    reference: float | None = None,
-) -> pathlib.Path:
-    """One mean curve with a ± std band over seeds per value of ``by``, on one axis.
-
-    The curves are those of :func:`band_curves`; use it for a sweep's settings, e.g.
-    ``plot_bands(read_jsonl(out / "metrics.jsonl"), out / "bands.png", by="sweep/beta")``.
-
-    Args:
-      rows: metric rows with a ``seed`` key (rows without one form one seed).
-      out_png: output path; its directory is created if needed.
-      by: key of the grouping column (the legend shows its last ``/`` part), or ``None``.
-      x: key of the x axis.
-      y: key of the metric.
-      title: optional figure title.
-      reference: value drawn as a dashed horizontal line labelled "demo".
-
-    Returns:
-      The path of the PNG, written atomically.
-
-    Raises:
-      ValueError: if no row has both ``x`` and ``y``.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    rows = list(rows)
-    bands = band_curves(rows, by=by, x=x, y=y)
-    if not bands:
-        have = sorted({k for r in rows for k in r})
-        raise ValueError(f"no rows with {x!r} and {y!r}; keys present: {have}")
-    name = None if by is None else by.split("/")[-1]
-    fig = Figure(figsize=(7.0, 3.8), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.subplots()
-    for i, (value, (xs, mu, sd, n)) in enumerate(bands.items()):
-        color = f"C{i % 10}"
-        shown = _short(value) if _finite(value) is not None else str(value)
-        label = f"{name}={shown}" if name is not None else "runs"
-        ax.fill_between(xs, mu - sd, mu + sd, color=color, alpha=0.2, lw=0)
-        ax.plot(xs, mu, color=color, lw=2.0, marker="." if xs.size < 30 else None,
-                label=f"{label} ({n} seed{'s' if n != 1 else ''})")
-    if reference is not None:
-        ax.axhline(float(reference), color="tab:red", ls="--", lw=1.2, label="demo")
-    ax.set_xlabel(x)
-    ax.set_ylabel(f"{y} (mean ± std over seeds)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
-    if title:
-        fig.suptitle(title)
-    return _save_png(fig, out_png)

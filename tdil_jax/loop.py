@@ -20,17 +20,19 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Optional
 
 import jax
 import numpy as np
 
 from tdil_jax import buffer as buffer_lib
-from tdil_jax.checkpoint import Checkpointer, write_json
-from tdil_jax.logger import MetricsLogger, Progress, plot_curves
+from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.io import write_json
+from tdil_jax.logger import MetricsLogger, Progress
+from tdil_jax.metrics import BLIND_KEY, eval_row
+from tdil_jax.plots import plot_curves
 
 FORMAT_VERSION = 1
-BLIND_KEY = "eval/relative_reward"
 
 
 class RunDirError(ValueError):
@@ -79,13 +81,14 @@ def restore_state(trainer, ckpt: Checkpointer, step=None):
 
 
 def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = False,
-        on_eval: Optional[Callable[[object, dict], dict]] = None,
+        demo_return: Optional[float] = None,
         references: Optional[dict] = None, plot_keys=("eval/return",),
         run_info: Optional[dict] = None, deadline_s: Optional[float] = None) -> RunResult:
     """Trains to `cfg.total_env_steps`, writing metrics, checkpoints and curves under out_dir.
 
-    `on_eval(state, eval_out) -> dict` adds algorithm-specific evaluation metrics (TDIL adds
-    the relative reward used for blind selection). With `deadline_s`, the run stops
+    Each evaluation's row is `metrics.eval_row` (with the relative reward used for blind
+    selection when the trainer scores episodes, and the return normalised by `demo_return`
+    when given). With `deadline_s`, the run stops
     (evaluated and checkpointed) after the first chunk that ends past that many seconds;
     `resume=True` continues a run from its last checkpoint, bit for bit when the buffer
     was checkpointed. `references` maps plotted keys to a dashed "demo" line."""
@@ -144,7 +147,7 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
             last = c == cfg.num_chunks - 1 or (deadline_s is not None and time.time() - t_start > deadline_s)
             postfix = {}
             if (c + 1) % evals_every == 0 or last or c == chunk0:
-                row.update(_evaluate(trainer, state, steps, on_eval))
+                row.update(_evaluate(trainer, state, steps, demo_return))
                 history.append(dict(row))
                 policies.save(steps, state.sac.actor_params)
                 _select(selection, row, state, best)
@@ -174,14 +177,9 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
                      selection=selection)
 
 
-def _evaluate(trainer, state, steps, on_eval) -> dict:
-    cfg = trainer.cfg
-    ev = jax.device_get(trainer.evaluate(state, eval_key(cfg.seed, steps)))
-    row = {"eval/return": float(np.mean(ev["return"])), "eval/return_std": float(np.std(ev["return"])),
-           "eval/length": float(np.mean(ev["length"]))}
-    if on_eval is not None:
-        row.update(on_eval(state, ev))
-    return row
+def _evaluate(trainer, state, steps, demo_return) -> dict:
+    ev = jax.device_get(trainer.evaluate(state, eval_key(trainer.cfg.seed, steps)))
+    return eval_row(ev, demo_return)
 
 
 def _select(selection: dict, row: dict, state, best: dict) -> None:

@@ -283,12 +283,14 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
     run_keys(cfg.seed, R)[i]. Metrics rows carry seed=i and the swept value as
     `sweep/<field>`. With several processes (jax.distributed), each process trains its own
     block of runs of the global R x process_count under out/process{p}."""
-    from tdil_jax.checkpoint import Checkpointer, write_json
-    from tdil_jax.logger import MetricsLogger, Progress, plot_curves
-    from tdil_jax.loop import BLIND_KEY, FORMAT_VERSION, RunDirError, eval_key
     from tdil_jax.algorithms import make_trainer
-    from tdil_jax.tdil import eval_metrics
-    from tdil_jax.train import load_demo
+    from tdil_jax.checkpoint import Checkpointer
+    from tdil_jax.demos import load_for
+    from tdil_jax.io import write_json
+    from tdil_jax.logger import MetricsLogger, Progress
+    from tdil_jax.loop import BLIND_KEY, FORMAT_VERSION, RunDirError, eval_key
+    from tdil_jax.metrics import eval_row
+    from tdil_jax.plots import plot_curves
 
     if not isinstance(seeds, int) or seeds < 1:
         raise ConfigError(f"--seeds {seeds!r}: must be a positive integer")
@@ -310,7 +312,7 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
     if any(d.is_dir() and any(d.iterdir()) for d in out.glob("run*/checkpoints")):
         raise RunDirError(f"directory {str(out)!r} already holds sweep checkpoints; choose another --out")
     run_ids = [proc * R + i for i in range(R)]
-    env, demo = env_and_demo or load_demo(cfg)
+    env, demo = env_and_demo or load_for(cfg)
     demo_return = float(np.mean(demo.episode_return))
     trainer = make_trainer(cfg, demo, env)
     bt = make_batched(trainer, R)
@@ -367,12 +369,7 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
                     print(f"warning: run {run_ids[i]}: non-finite {', '.join(bad)} in chunk {c} "
                           f"(env step {steps}); the other runs go on", file=sys.stderr)
                 if ev is not None:
-                    ev_i = {k: v[i] for k, v in ev.items()}
-                    row.update({"eval/return": float(np.mean(ev_i["return"])),
-                                "eval/return_std": float(np.std(ev_i["return"])),
-                                "eval/length": float(np.mean(ev_i["length"])),
-                                **eval_metrics(None, ev_i),
-                                "eval/normalized_return": float(np.mean(ev_i["return"])) / demo_return})
+                    row.update(eval_row({k: v[i] for k, v in ev.items()}, demo_return))
                 logger.write(steps, row, seed=run_ids[i])
                 rows.append({**row, "seed": run_ids[i], "step": steps})
             if steps - last_ckpt >= cfg.checkpoint_every or last:

@@ -203,14 +203,3 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
                          on_transition=at_insert if amortised else None,
                          on_iteration=every_iteration if amortised else None)
 
-
-def eval_metrics(state, ev) -> dict:
-    """Relative reward (paper Eq. in appendix 'Blind model selection'): agent / expert score."""
-    import numpy as np
-
-    if "expert_score" not in ev:  # learners without a transition discriminator
-        return {}
-    agent = float(np.mean(ev["score"]))
-    expert = float(ev["expert_score"])
-    return {"eval/tdil_return": agent, "eval/expert_score": expert,
-            "eval/relative_reward": agent / expert if expert > 0 else float("nan")}

@@ -20,11 +20,9 @@ import jax
 import numpy as np
 
 from tdil_jax import cli, cpu_note, demos, loop
-from tdil_jax.checkpoint import write_json
-from tdil_jax.envs import BatchedEnv, make_env
 from tdil_jax.algorithms import make_trainer
 from tdil_jax.config import VARIANTS
-from tdil_jax.tdil import eval_metrics
+from tdil_jax.io import write_json
 
 
 PLOT_KEYS = {"tdil": ("eval/normalized_return", "eval/tdil_return", "eval/relative_reward",
@@ -33,15 +31,6 @@ PLOT_KEYS = {"tdil": ("eval/normalized_return", "eval/tdil_return", "eval/relati
              "gail": ("eval/normalized_return", "reward/agent", "gail/acc"),
              "pwil": ("eval/normalized_return", "train/return")}
 RESUMABLE = (*VARIANTS, "bc", "gail", "pwil")
-
-
-def load_demo(cfg):
-    """The demo named by cfg.demo (or shipped for cfg.env), checked against the env's sizes."""
-    env = make_env(cfg.env)
-    b = BatchedEnv(env, 1, cfg.episode_length)
-    demo = demos.load(cfg.demo or cfg.env, cfg.num_demos, obs_size=b.obs_size, action_size=b.action_size,
-                      env=cfg.env)
-    return env, demo
 
 
 def print_cpu_note(cfg, env_and_demo, cpu_preset: bool = False) -> None:
@@ -56,16 +45,11 @@ def print_cpu_note(cfg, env_and_demo, cpu_preset: bool = False) -> None:
 def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_demo=None):
     """Builds the trainer of `cfg.algo` (TDIL or a baseline), trains, writes the summary.
     Returns (RunResult, summary dict)."""
-    env, demo = env_and_demo or load_demo(cfg)
+    env, demo = env_and_demo or demos.load_for(cfg)
     demo_return = float(np.mean(demo.episode_return))
     trainer = make_trainer(cfg, demo, env)
-
-    def on_eval(state, ev):
-        m = eval_metrics(state, ev)
-        m["eval/normalized_return"] = float(np.mean(ev["return"])) / demo_return
-        return m
-
-    res = loop.run(trainer, out, quiet=quiet, resume=resume, on_eval=on_eval, references={"eval/normalized_return": 1.0},
+    res = loop.run(trainer, out, quiet=quiet, resume=resume, demo_return=demo_return,
+                   references={"eval/normalized_return": 1.0},
                    plot_keys=PLOT_KEYS.get(cfg.algo, ("eval/normalized_return", "train/return")),
                    run_info={"algo": cfg.method, "demo_return": demo_return,
                              "demo": cfg.demo or f"shipped:{cfg.env}"},
@@ -135,7 +119,7 @@ def _main(args) -> int:
     else:
         cfg = cli.config_from_args(args, extra)
         out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seed{cfg.seed}")
-    env_and_demo = load_demo(cfg)  # validate the demo before anything is written or compiled
+    env_and_demo = demos.load_for(cfg)  # validate the demo before anything is written or compiled
     cli.check_writable(out)
     path = f", reward path {cfg.reward_path}" if cfg.algo == "tdil" else ""
     print(f"tdil: {cfg.method} on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs"
@@ -166,7 +150,7 @@ def _main_sweep(args) -> int:
         cfg = sweep.sweep_config(cfg, *parsed)
     tag = "" if parsed is None else f"-{parsed[0]}"
     out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seeds{seeds}{tag}")
-    env_and_demo = load_demo(cfg)
+    env_and_demo = demos.load_for(cfg)
     cli.check_writable(out)
     n_runs = seeds * (1 if parsed is None else len(parsed[1]))
     print(f"tdil: {cfg.method} on {cfg.env}, {n_runs} runs ({seeds} seeds"

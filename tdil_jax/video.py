@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tdil_jax.checkpoint import atomic_path
+from tdil_jax.io import atomic_path
 
 
 def _mj_model(env):
