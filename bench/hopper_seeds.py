@@ -31,14 +31,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax import rewards as rewards_lib  # noqa: E402
-from tdil_jax.checkpoint import write_json  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
+from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.expert import package_versions  # noqa: E402
+from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.loop import eval_key  # noqa: E402
+from tdil_jax.metrics import eval_row  # noqa: E402
 from tdil_jax.networks import PairDiscriminator  # noqa: E402
 from tdil_jax.sweep import make_batched  # noqa: E402
-from tdil_jax.tdil import eval_metrics, make_tdil_trainer  # noqa: E402
-from tdil_jax.train import load_demo  # noqa: E402
+from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from perf import _mlp_flops, median_s  # noqa: E402
@@ -107,9 +108,10 @@ def run_seeds(cfg, env, demo, seeds: int, deadline: float, rec: dict, save) -> N
         last_chunk_s = chunk_s + eval_s
         per_seed = []
         for i in range(seeds):
-            ev_i = {k: v[i] for k, v in ev.items()}
-            ret = float(np.mean(ev_i["return"]))
-            per_seed.append({"return": ret, "normalized": ret / demo_return, **eval_metrics(None, ev_i),
+            row = eval_row({k: v[i] for k, v in ev.items()}, demo_return)
+            per_seed.append({"return": row["eval/return"], "normalized": row["eval/normalized_return"],
+                             **{k: row[k] for k in ("eval/tdil_return", "eval/expert_score",
+                                                    "eval/relative_reward") if k in row},
                              **{k: float(v[i]) for k, v in m.items()}})
         norm = [p["normalized"] for p in per_seed]
         run["chunks"].append({"env_steps": steps, "wall_clock_s": time.time() - t_start,
@@ -182,7 +184,7 @@ def main():
     def save():
         write_json(path_json, rec)
 
-    env, demo = load_demo(cfg)
+    env, demo = load_for(cfg)
     rec["demo_return"] = float(np.mean(demo.episode_return))
     rec["reward_alone"] = reward_timings(cfg, demo, args.reps)
     save()
