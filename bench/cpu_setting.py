@@ -25,12 +25,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax import rewards as rewards_lib  # noqa: E402
-from tdil_jax.checkpoint import write_json  # noqa: E402
 from tdil_jax.config import load_yaml, make_config  # noqa: E402
+from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.expert import package_versions  # noqa: E402
+from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.networks import PairDiscriminator  # noqa: E402
 from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
-from tdil_jax.train import load_demo  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from perf import median_s  # noqa: E402
@@ -87,7 +87,7 @@ def main():
     args = p.parse_args()
     cfg = make_config(args.env, {**(load_yaml(args.config) if args.config else {}),
                                  **dict(kv.split("=", 1) for kv in args.set)}, cpu=True)
-    env, demo = load_demo(cfg)
+    env, demo = load_for(cfg)
     rec = {"card": f"cpu ({os.cpu_count()} cores)", "commit": os.environ.get("TDIL_COMMIT", "unknown"),
            "command": " ".join(sys.argv), "versions": package_versions(), "config": cfg.to_dict(),
            "load_average_at_start": os.getloadavg()}

@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax.checkpoint import write_json  # noqa: E402
+from tdil_jax.io import write_json  # noqa: E402
 
 RUNS = {"tdil": "TDIL+BC", "bc": "BC", "sac": "SAC (true reward)"}
 DIAG = ("td/acc_pos", "td/acc_easy", "td/acc_hard", "reward/agent", "reward/expert", "actor_filter_kept",
