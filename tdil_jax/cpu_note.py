@@ -86,12 +86,21 @@ def measured_rates(cfg: Config, obs_size: int, expert_next_obs) -> dict:
     net = MLP(tuple(cfg.hidden_sizes), 1)
     x = jax.random.normal(jax.random.PRNGKey(0), (cfg.batch_size, obs_size))
     p = net.init(jax.random.PRNGKey(1), x)
-    g = jax.jit(jax.grad(lambda p, x: jnp.sum(net.apply(p, x) ** 2)))
-    mlp_rate = 3 * cfg.batch_size * mlp_flops(obs_size, cfg.hidden_sizes, 1) / _median_s(lambda: g(p, x))
+    grad = jax.grad(lambda p, x: jnp.sum(net.apply(p, x) ** 2))
+    steps = 32  # chained gradient steps in one program, as a training chunk runs them
+
+    @jax.jit
+    def chain(p, x):
+        def body(p, _):
+            return jax.tree_util.tree_map(lambda w, g: w - 1e-6 * g, p, grad(p, x)), None
+        return jax.lax.scan(body, p, None, length=steps)[0]
+
+    flops = steps * 3 * cfg.batch_size * mlp_flops(obs_size, cfg.hidden_sizes, 1)
+    mlp_rate = flops / _median_s(lambda: chain(p, x))
     disc = PairDiscriminator(tuple(cfg.disc_hidden_sizes))
     e = jnp.asarray(expert_next_obs)
     dp = disc.init(jax.random.PRNGKey(2), e[:1], e[:1])
-    rows = 64
+    rows = 128
     xs = e[jnp.arange(rows) % e.shape[0]] + 0.01
     r = jax.jit(lambda p, x, e: rewards.tdil_reward(disc.apply, p, x, e, cfg.reward_path))
     pair_rate = rows * e.shape[0] / _median_s(lambda: r(dp, xs, e))
