@@ -206,8 +206,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 # Settings affordable on a CPU of a few cores (`--cpu`, issue #22), applied over the env's
-# preset. Each differs from the reference (SPEC §1-7) for throughput only; docs/FIDELITY.md
-# and bench/results/hopper_cpu/ give the reasons and the measured speed.
+# preset. Each differs from the reference (SPEC §1-7) for throughput only (reasons beside each
+# field; the measured speed and learning curve: bench/results/hopper_cpu/).
 CPU_PRESET: dict[str, Any] = dict(
     total_env_steps=200_000,
     num_envs=4,                      # ref. 1: four envs per iteration amortise the env-step overhead
