@@ -33,7 +33,7 @@ from tdil_jax.networks import PairDiscriminator  # noqa: E402
 from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from perf import median_s  # noqa: E402
+from perf import Chunked, median_s  # noqa: E402
 
 
 def measure(cfg, env, demo, iterations: int, reps: int) -> dict:
@@ -52,14 +52,9 @@ def measure(cfg, env, demo, iterations: int, reps: int) -> dict:
                             warmup_steps=max(cfg.batch_size, cfg.num_envs))
     tr = make_tdil_trainer(c, demo, env)
     t0 = time.time()
-    holder = {"s": tr.prefill(tr.init(jax.random.PRNGKey(0)))}
-    holder["s"], _ = tr.train_chunk(holder["s"])
-    jax.block_until_ready(holder["s"])
-    compile_s = time.time() - t0
-
-    def chunk():
-        holder["s"], m = tr.train_chunk(holder["s"])
-        return m
+    state = jax.block_until_ready(tr.prefill(tr.init(jax.random.PRNGKey(0))))
+    chunk = Chunked(tr.train_chunk, state)
+    compile_s = time.time() - t0  # prefill and the first chunk, compiles included
     chunk_s = median_s(chunk, reps)
     per_step = chunk_s / c.chunk_env_steps
     steps = cfg.total_env_steps

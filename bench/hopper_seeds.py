@@ -42,7 +42,7 @@ from tdil_jax.sweep import make_batched  # noqa: E402
 from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from perf import _mlp_flops, median_s  # noqa: E402
+from perf import Chunked, _mlp_flops, median_s  # noqa: E402
 
 T0 = time.time()
 
@@ -142,17 +142,9 @@ def time_chunk(cfg, env, demo, iterations: int, reps: int) -> dict:
     c = dataclasses.replace(cfg, chunk_env_steps=cfg.num_envs * iterations,
                             eval_every=cfg.num_envs * iterations)
     tr = make_tdil_trainer(c, demo, env)
-    t0 = time.time()
-    holder = {"s": tr.prefill(tr.init(jax.random.PRNGKey(0)))}
-    holder["s"], _ = tr.train_chunk(holder["s"])
-    jax.block_until_ready(holder["s"])
-    compile_s = time.time() - t0
-
-    def chunk():
-        holder["s"], m = tr.train_chunk(holder["s"])
-        return m
+    chunk = Chunked(tr.train_chunk, tr.prefill(tr.init(jax.random.PRNGKey(0))))
     s = median_s(chunk, reps)
-    return {"ms_per_update": 1e3 * s / (iterations * c.updates_per_iteration), "compile_s": compile_s,
+    return {"ms_per_update": 1e3 * s / (iterations * c.updates_per_iteration), "compile_s": chunk.compile_s,
             "iterations": iterations}
 
 
