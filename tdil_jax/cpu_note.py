@@ -18,8 +18,8 @@ import jax.numpy as jnp
 
 from tdil_jax.config import Config
 
-# the `--cpu` short look: env steps that finish in about 10 minutes on a 2-core CPU (measured,
-# bench/results/hopper_cpu/short_look.json)
+# the `--cpu` short look, meant to finish in about 10 minutes on an idle 2-core CPU; measured:
+# 14 min while the 2 cores were shared with other jobs (bench/results/hopper_cpu/short_look.json)
 SHORT_LOOK_STEPS = 30_000
 
 
