@@ -63,8 +63,21 @@ class BatchedTrainer(NamedTuple):
 
 
 def run_keys(seed: int, num_runs: int):
-    """One key per run, all from the root seed."""
-    return jax.random.split(jax.random.PRNGKey(seed), num_runs)
+    """One key per run: run i gets PRNGKey(seed + i), the key of the single run with
+    `--seed seed+i`, so run i of a seeds program starts exactly as that single run."""
+    return seed_keys(range(seed, seed + num_runs))
+
+
+def seed_keys(seeds: Sequence[int]):
+    """PRNGKey(s) for each seed s, stacked ([R, 2] raw keys)."""
+    return jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
+
+
+def run_seeds(seed: int, seeds: int, num_values: int, process: int = 0) -> list[int]:
+    """The seed of each of the seeds x num_values runs of one process: run i has seed
+    seed + process * seeds + i % seeds, so every sweep value sees the same seeds and the
+    processes of a multi-process launch train disjoint seeds."""
+    return [seed + process * seeds + i % seeds for i in range(seeds * num_values)]
 
 
 def make_batched(trainer, num_runs: int) -> BatchedTrainer:
@@ -109,7 +122,7 @@ def check_sweepable(field: str) -> None:
     if fields[field].metadata.get("static", False):
         _refuse(field, "it is static (it changes the compiled program: shapes, loop lengths or switches)")
     if field == "seed":
-        raise ConfigError("cannot sweep 'seed': use --seeds N (one program, N seeds from the root seed)")
+        raise ConfigError("cannot sweep 'seed': use --seeds N (one program, seeds --seed .. --seed + N-1)")
     if field not in SWEEPABLE:
         _refuse(field, f"it is baked into the compiled program; sweepable fields: {', '.join(SWEEPABLE)}")
 
@@ -279,10 +292,13 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
               quiet: bool = False, env_and_demo=None, devices=None) -> dict:
     """Trains seeds x len(values) TDIL runs in one program; returns the results dict.
 
-    Run i has sweep value values[i // seeds] and seed index i % seeds; its key is
-    run_keys(cfg.seed, R)[i]. Metrics rows carry seed=i and the swept value as
-    `sweep/<field>`. With several processes (jax.distributed), each process trains its own
-    block of runs of the global R x process_count under out/process{p}."""
+    Run i has sweep value values[i // seeds] and seed cfg.seed + i % seeds: its training
+    key is PRNGKey(that seed) and its evaluation keys are `loop.eval_key(that seed, step)`,
+    exactly those of the single run with `--seed` that seed (see `run_seeds`). Metrics rows
+    carry seed=i (the run index) and the swept value as `sweep/<field>`; `runs` in
+    config.json / results.json gives each run's seed. With several processes
+    (jax.distributed), each process trains its own block of runs of the global
+    R x process_count under out/process{p}, process p on seeds cfg.seed + p*seeds + ...."""
     from tdil_jax.algorithms import make_trainer
     from tdil_jax.checkpoint import Checkpointer
     from tdil_jax.demos import load_for
@@ -316,7 +332,9 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
     demo_return = float(np.mean(demo.episode_return))
     trainer = make_trainer(cfg, demo, env)
     bt = make_batched(trainer, R)
-    runs = [{"run": run_ids[i], "seed_index": i % seeds, "value": values[i // seeds]} for i in range(R)]
+    seed_of = run_seeds(cfg.seed, seeds, len(values), proc)
+    runs = [{"run": run_ids[i], "seed_index": i % seeds, "seed": seed_of[i], "value": values[i // seeds]}
+            for i in range(R)]
     write_json(out / "config.json", {"format_version": FORMAT_VERSION, "config": cfg.to_dict(),
                                      "algo": cfg.method, "demo_return": demo_return,
                                      "demo": cfg.demo or f"shipped:{cfg.env}", "seeds": seeds,
@@ -324,8 +342,7 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
                                      "runs": runs})
 
     t_start = time.time()
-    keys = run_keys(cfg.seed, R * n_proc)[proc * R:(proc + 1) * R]
-    states = bt.init(keys)
+    states = bt.init(seed_keys(seed_of))
     if field is not None:
         states = apply_sweep(states, field, [values[i // seeds] for i in range(R)])
     if n_dev > 1 or devices is not None:
@@ -354,8 +371,7 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
             last = c == cfg.num_chunks - 1
             ev = None
             if (c + 1) % evals_every == 0 or last or c == 0:
-                ev_keys = jax.vmap(jax.random.fold_in, (None, 0))(
-                    eval_key(cfg.seed, steps), jnp.asarray(run_ids, jnp.uint32))
+                ev_keys = jnp.stack([eval_key(sd, steps) for sd in seed_of])
                 ev = jax.device_get(bt.evaluate(states, ev_keys))
             now = time.time() - t_start
             for i in range(R):

@@ -79,7 +79,8 @@ def main(argv=None) -> int:
     p.add_argument("--resume", default=None, metavar="RUN_DIR",
                    help="continue the run in RUN_DIR from its last checkpoint (--steps may raise the total)")
     p.add_argument("--seeds", type=int, default=None, metavar="N",
-                   help="train N seeds (keys split from --seed) in one program, batched over a run axis")
+                   help="train seeds S..S+N-1 (S = --seed) in one program, batched over a run axis; "
+                        "run i starts exactly as the single run --seed S+i")
     p.add_argument("--sweep", default=None, metavar="FIELD=V1,V2,...",
                    help="also sweep one dynamic setting in the same program, e.g. beta=0,0.1,0.5 "
                         "(runs = seeds x values; static fields: see launch/static_sweep.sh)")

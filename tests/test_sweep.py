@@ -98,10 +98,14 @@ def batched(demo, sharded_proc):
             "states": s}
 
 
-def test_keys_from_one_root():
+def test_run_i_has_the_key_of_seed_root_plus_i():
     keys = np.asarray(sweep.run_keys(3, 4))
-    np.testing.assert_array_equal(keys, np.asarray(jax.random.split(jax.random.PRNGKey(3), 4)))
+    for i in range(4):  # the key a single run with --seed 3+i starts from (loop.run: PRNGKey(seed))
+        np.testing.assert_array_equal(keys[i], np.asarray(jax.random.PRNGKey(3 + i)))
     assert len({tuple(k) for k in keys}) == 4
+    # 2 seeds x 3 values: every value sees seeds 3, 4; process 1 of a launch gets seeds 5, 6
+    assert sweep.run_seeds(3, 2, 3) == [3, 4, 3, 4, 3, 4]
+    assert sweep.run_seeds(3, 2, 1, process=1) == [5, 6]
 
 
 def test_every_leaf_has_the_run_axis(batched):
@@ -111,13 +115,13 @@ def test_every_leaf_has_the_run_axis(batched):
 
 
 def test_batched_equals_single_runs(batched):
-    tr, keys = batched["tr"], batched["keys"]
+    tr = batched["tr"]
+    single = lambda i: tr.prefill(tr.init(jax.random.PRNGKey(tr.cfg.seed + i)))  # as loop.run starts
     for i in range(R):
-        # init and prefill: exactly the single run's
-        s = tr.prefill(tr.init(keys[i]))
-        assert_close_leaves(sweep.run_slice(batched["prefilled"], i), _host(s), rel=0.0)
+        # init and prefill: exactly the single run's with seed cfg.seed + i
+        assert_close_leaves(sweep.run_slice(batched["prefilled"], i), _host(single(i)), rel=0.0)
     for i in (0, R - 1):   # vmap(train)(keys)[i] vs train(keys[i]), 2 chunks end to end
-        s = tr.prefill(tr.init(keys[i]))
+        s = single(i)
         for c in range(CHUNKS):
             s, m = tr.train_chunk(s)
             m = jax.device_get(m)
@@ -280,42 +284,82 @@ def test_results_from_rows():
     assert e["blind_normalized"]["mean"] == pytest.approx(3.0)
 
 
-def test_cli_seeds(point_demo_path, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def cli_seeds(point_demo_path, tmp_path_factory):
+    """`--seeds 3 --seed 4` through the command line (runs on seeds 4, 5, 6) and the single
+    run `--seed 5`, both with 2 chunks of 40 updates (EQ, see REL_TOL)."""
     from tdil_jax.train import main
 
-    out = tmp_path / "sweep"
-    rc = main(["--env", "point", "--demo", str(point_demo_path), "--steps", "528", "--out", str(out),
-               "--quiet", "--seeds", "2", *tiny_cli()])
-    assert rc == 0
-    rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
-    assert {r["seed"] for r in rows} == {0, 1}
-    for s in (0, 1):
-        mine = [r for r in rows if r["seed"] == s]
-        assert mine[-1]["env_steps"] >= 528 and "eval/relative_reward" in mine[-1]
-        assert any((out / f"run{s}" / "checkpoints").iterdir())
-    res = json.loads((out / "results.json").read_text())
-    assert res["num_runs"] == 2 and len(res["table"]) == 1
-    entry = res["table"][0]
-    for k in ("final", "oracle", "blind"):
-        assert entry[f"{k}_normalized"]["n"] == 2 and np.isfinite(entry[f"{k}_normalized"]["mean"])
-    assert (out / "learning_curve.png").stat().st_size > 1000
-    assert "final" in capsys.readouterr().err
-    # each run's checkpoint is a single-run TrainState of its own
+    base = tmp_path_factory.mktemp("cli_seeds")
+    flags = ["--env", "point", "--demo", str(point_demo_path), "--steps", "208", "--quiet", *tiny_cli(**EQ)]
+    assert main([*flags, "--seed", "4", "--seeds", "3", "--out", str(base / "sweep")]) == 0
+    assert main([*flags, "--seed", "5", "--out", str(base / "single")]) == 0
+    return base / "sweep", base / "single"
+
+
+def _restore_final(run_dir, cfg_dir, demo_path):
     from tdil_jax.checkpoint import Checkpointer
 
-    saved = json.loads((out / "config.json").read_text())
+    saved = json.loads((cfg_dir / "config.json").read_text())
     cfg = make_config("point", {k: v for k, v in saved["config"].items() if k != "env"})
-    tr = make_tdil_trainer(cfg, demos.load(point_demo_path, cfg.num_demos, obs_size=2, action_size=2))
-    like = jax.eval_shape(tr.init, jax.random.PRNGKey(0))
-    got = []
-    for s in (0, 1):
-        ck = Checkpointer(out / f"run{s}" / "checkpoints")
-        got.append(ck.restore(None, like))
-        ck.close()
+    tr = make_tdil_trainer(cfg, demos.load(demo_path, cfg.num_demos, obs_size=2, action_size=2))
+    ck = Checkpointer(run_dir / "checkpoints")
+    state = ck.restore(None, jax.eval_shape(tr.init, jax.random.PRNGKey(0)))
+    ck.close()
+    return state
+
+
+def test_cli_seeds(cli_seeds, point_demo_path):
+    out, _ = cli_seeds
+    rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
+    assert {r["seed"] for r in rows} == {0, 1, 2}
+    for s in (0, 1, 2):
+        mine = [r for r in rows if r["seed"] == s]
+        assert mine[-1]["env_steps"] >= 208 and "eval/relative_reward" in mine[-1]
+        assert any((out / f"run{s}" / "checkpoints").iterdir())
+    res = json.loads((out / "results.json").read_text())
+    assert res["num_runs"] == 3 and len(res["table"]) == 1
+    assert [r["seed"] for r in res["runs"]] == [4, 5, 6]
+    entry = res["table"][0]
+    for k in ("final", "oracle", "blind"):
+        assert entry[f"{k}_normalized"]["n"] == 3 and np.isfinite(entry[f"{k}_normalized"]["mean"])
+    assert (out / "learning_curve.png").stat().st_size > 1000
+    # each run's checkpoint is a single-run TrainState of its own
+    got = [_restore_final(out / f"run{s}", out, point_demo_path) for s in (0, 1)]
     assert int(got[0].env_steps) == int(got[1].env_steps) == rows[-1]["env_steps"]
     a0, a1 = (jax.tree_util.tree_leaves(g.sac.actor_params)[-1] for g in got)
-    assert a0.shape == jax.tree_util.tree_leaves(like.sac.actor_params)[-1].shape
     assert not np.array_equal(np.asarray(a0), np.asarray(a1))
+
+
+def test_cli_seeds_run_i_is_the_single_run_with_seed_root_plus_i(cli_seeds, point_demo_path):
+    """Run 1 of `--seeds 3 --seed 4` against the single run `--seed 5`, from the files both
+    commands wrote. Bit for bit: the training key, counters, buffer positions and flags (all
+    integer/bool/key leaves) after training, and (test_batched_equals_single_runs) every
+    leaf of the initial and prefilled state. Float leaves after training: within REL_TOL,
+    not bitwise. The vmapped program reduces over [R, B] where the single one reduces over
+    [B], and XLA orders such float sums differently (measured on CPU: a jnp.mean / sum over
+    a [64, 32] array differs in the last bit under vmap while the matmuls agree), so the
+    trained floats of a batched run are 1-ulp-level away from the single run's (<= 6e-8
+    absolute after 40 updates on this env) and no setting of the program makes them equal."""
+    sweep_dir, single_dir = cli_seeds
+    a = _host(_restore_final(sweep_dir / "run1", sweep_dir, point_demo_path))
+    b = _host(_restore_final(single_dir, single_dir, point_demo_path))
+    np.testing.assert_array_equal(a.key, b.key)
+    assert_close_leaves(a, b)        # integers, bools and keys exactly; floats within REL_TOL
+    # the recorded configs differ in nothing but the seed (the sweep's is the root seed)
+    ca = json.loads((sweep_dir / "config.json").read_text())["config"]
+    cb = json.loads((single_dir / "config.json").read_text())["config"]
+    assert {k for k in ca if ca[k] != cb[k]} == {"seed"} and (ca["seed"], cb["seed"]) == (4, 5)
+    # same evaluations: same steps, same episodes (eval keys from seed 5), returns to rounding
+    rows_a = [json.loads(l) for l in (sweep_dir / "metrics.jsonl").read_text().splitlines()]
+    rows_a = [r for r in rows_a if r["seed"] == 1 and "eval/return" in r]
+    rows_b = [json.loads(l) for l in (single_dir / "metrics.jsonl").read_text().splitlines()]
+    rows_b = [r for r in rows_b if "eval/return" in r]
+    assert [r["env_steps"] for r in rows_a] == [r["env_steps"] for r in rows_b] and len(rows_b) == 2
+    for ra, rb in zip(rows_a, rows_b):
+        for k in ("eval/return", "eval/relative_reward", "td/acc_pos", "critic_loss"):
+            np.testing.assert_allclose(ra[k], rb[k], rtol=1e-4, err_msg=k)
+        assert ra["eval/length"] == rb["eval/length"]
 
 
 def test_cli_static_sweep_exits_2(point_demo_path, tmp_path, capsys):
