@@ -5,7 +5,9 @@ Samples for the transition discriminator D(s_i, s_j) from an agent batch of B tr
   positives      (s, s')              weight alpha          (Eq. 9)
   easy negatives (s, roll(s', 1))     weight 1 - alpha      (Eq. 10, another transition's s')
   hard negatives (s', s)              weight 1              (Eq. 10, reversed pairs)
-Loss: mean over the 3B (2B without hard negatives) samples of weight x BCE.
+Loss: mean over the 3B (2B without hard negatives) samples of weight x BCE. The accuracy on
+all three sets is always reported: without hard negatives the reversed pairs are evaluated
+(no gradient) but not trained on.
 """
 
 from __future__ import annotations
@@ -30,12 +32,17 @@ def td_pairs(obs, next_obs, hard_negatives: bool = True):
 def td_loss(logit_fn, params, obs, next_obs, alpha, hard_negatives: bool = True):
     """Weighted BCE of the transition discriminator. `logit_fn(params, x, y) -> [B]` logits.
 
-    Returns (loss, metrics) with the accuracy (threshold 0.5) on each sample set."""
-    xs, ys, kinds = td_pairs(obs, next_obs, hard_negatives)
+    Returns (loss, metrics) with the accuracy (threshold 0.5) on each of the three sample
+    sets; with `hard_negatives` off the hard set is scored but not in the loss."""
+    xs, ys, kinds = td_pairs(obs, next_obs, hard_negatives=True)
     losses, metrics = [], {}
     names = {0: "pos", 1: "easy", 2: "hard"}
     for x, y, kind in zip(xs, ys, kinds):
         logit = logit_fn(params, x, y)
+        if kind == 2 and not hard_negatives:  # evaluated only
+            logit = jax.lax.stop_gradient(logit)
+            metrics["td/acc_hard"] = jnp.mean((logit < 0).astype(jnp.float32))
+            continue
         if kind == 0:
             bce, weight, correct = jax.nn.softplus(-logit), alpha, logit > 0
         else:

@@ -96,7 +96,8 @@ def test_irl_variant_runs_gail_without_bc(demo):
     tr = make_tdil_trainer(tiny_tdil(variant="tdil+irl", hard_negatives=False), demo)
     s, m = tr.train_chunk(tr.prefill(tr.init(jax.random.PRNGKey(0))))
     m = jax.device_get(m)
-    assert "gail/loss" in m and "bc_mse" not in m and "td/acc_hard" not in m
+    assert "gail/loss" in m and "bc_mse" not in m
+    assert np.isfinite(m["td/acc_hard"])  # scored, not trained on, without hard negatives
     assert float(s.hparams["beta"]) == pytest.approx(0.9)
 
 
