@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from tdil_jax.config import Config, ConfigError, load_yaml, make_config
+from tdil_jax.config import Config, ConfigError, load_yaml, make_config, named_configs, resolve_config
 
 
 class UsageError(ValueError):
@@ -22,7 +22,10 @@ def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> 
     p.add_argument("--steps", type=int, default=None, help="total environment steps (default: the preset's)")
     p.add_argument("--seed", type=int, default=None, help="root seed")
     p.add_argument("--num-envs", type=int, default=None, help="parallel environments")
-    p.add_argument("--config", default=None, help="YAML file of config overrides (see configs/)")
+    p.add_argument("--config", default=None, metavar="NAME|FILE",
+                   help=f"a named config shipped in tdil_jax/configs/ ({', '.join(named_configs())}; "
+                        f"reference = the authors' setting in full) or a YAML file of overrides; "
+                        f"default: the env's fast preset")
     p.add_argument("--cpu", action="store_true",
                    help="the CPU preset: settings affordable on a few CPU cores (tdil_jax.config.CPU_PRESET)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
@@ -34,8 +37,13 @@ def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> 
 
 def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
     overrides: dict[str, Any] = {}
+    cpu = getattr(args, "cpu", False)
+    if cpu:
+        overrides["preset"] = "cpu"
     if args.config:
-        overrides.update(load_yaml(args.config))
+        name, path = resolve_config(args.config)
+        overrides["preset"] = f"cpu+{name}" if cpu else name
+        overrides.update(load_yaml(path))
     for item in args.set:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}: expected FIELD=VALUE, e.g. --set batch_size=512")
@@ -47,7 +55,7 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
     for k, attr in (("total_env_steps", "steps"), ("seed", "seed"), ("num_envs", "num_envs")):
         if getattr(args, attr, None) is not None:
             overrides[k] = getattr(args, attr)
-    cfg = make_config(args.env or args.default_env, overrides, cpu=getattr(args, "cpu", False))
+    cfg = make_config(args.env or args.default_env, overrides, cpu=cpu)
     if args.num_envs is not None and "updates_per_env_step" not in overrides:
         # keep a whole number of updates per iteration when only num_envs changes
         import dataclasses

@@ -1,8 +1,10 @@
 """Run configuration: one frozen, validated dataclass shared by the CLIs and notebooks.
 
-Presets per environment live in code (`PRESETS`); YAML files in `configs/` only override
-fields. Every field is documented where it is declared. Fields marked ``static`` fix shapes
-or loop lengths (they change the compiled program); the others are plain numbers that a
+Presets per environment live in code (`PRESETS`: the fast default); YAML files only
+override fields. Named configs ship with the package in `tdil_jax/configs/NAME.yaml`
+(`--config reference`: the authors' setting); `Config.preset` records which one a run used.
+Every field is documented where it is declared. Fields marked ``static`` fix shapes or loop
+lengths (they change the compiled program); the others are plain numbers that a
 sweep may vary without recompiling.
 """
 
@@ -32,6 +34,10 @@ class Config:
 
     # --- run -------------------------------------------------------------------------
     env: str = _f("hopper", "environment name (see tdil_jax.envs.KNOWN_ENVS)", static=True)
+    preset: str = _f("default", "the named setting the run started from: 'default' (the env's preset "
+                     "in PRESETS, the fast one), 'cpu' (--cpu), a shipped config name (--config "
+                     "reference) or a YAML path ('cpu+NAME' for both); recorded only, it changes nothing",
+                     static=True)
     seed: int = _f(0, "root seed; every random stream of the run derives from it")
     total_env_steps: int = _f(1_000_000, "environment steps in all, warm-up included", static=True)
     num_envs: int = _f(1, "parallel environments stepped per iteration", static=True)
@@ -144,6 +150,7 @@ def _validate(c: Config) -> None:
         v = getattr(c, name)
         need(isinstance(v, int) and not isinstance(v, bool) and v > 0, name,
              "must be a positive integer")
+    need(isinstance(c.preset, str) and c.preset != "", "preset", "must be a non-empty name")
     need(isinstance(c.warmup_steps, int) and c.warmup_steps >= 0, "warmup_steps", "must be >= 0")
     for f in dataclasses.fields(c):  # NaN / inf never make sense (and would crash the checks below)
         v = getattr(c, f.name)
@@ -276,6 +283,30 @@ def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None,
     for k, v in (overrides or {}).items():
         values[k] = coerce(k, v)
     return Config(**values)
+
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+
+
+def named_configs() -> list[str]:
+    """Names of the configs shipped in tdil_jax/configs/ (`--config NAME`)."""
+    return sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+
+
+def resolve_config(name_or_path: str) -> tuple[str, Path]:
+    """(preset name, YAML path) of `--config`: an existing file is used as given (its name is
+    the path); otherwise a shipped name, e.g. 'reference' -> tdil_jax/configs/reference.yaml."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return str(name_or_path), p
+    names = ", ".join(named_configs())
+    if p.name != str(name_or_path) or p.suffix in (".yaml", ".yml"):
+        raise ConfigError(f"config file {str(p)!r} does not exist; pass a YAML file or a shipped "
+                          f"config name ({names})")
+    shipped = CONFIG_DIR / f"{name_or_path}.yaml"
+    if not shipped.is_file():
+        raise ConfigError(f"unknown config name {str(name_or_path)!r}; shipped: {names} (or pass a YAML file)")
+    return str(name_or_path), shipped
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:

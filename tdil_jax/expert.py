@@ -73,7 +73,8 @@ def _main(args) -> int:
     sel = loop.summary_returns(res.selection)
     summary = {"env": cfg.env, "env_steps": int(res.state.env_steps), "wall_clock_s": res.wall_clock_s,
                "final_eval_return": sel["last_return"], "best_eval_return": sel["oracle_return"],
-               "best_env_steps": sel["oracle_env_steps"], "device": str(jax.devices()[0].device_kind)}
+               "best_env_steps": sel["oracle_env_steps"], "device": str(jax.devices()[0].device_kind),
+               "preset": cfg.preset, "config": cfg.to_dict()}
     write_json(out / "summary.json", summary)
     print(f"expert: final eval return {summary['final_eval_return']:.1f} after "
           f"{summary['env_steps']:,} env steps ({res.wall_clock_s:.0f} s)", file=sys.stderr)

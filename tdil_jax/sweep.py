@@ -410,7 +410,7 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
                "devices": [str(d) for d in (jax.local_devices() if devices is None else devices)],
                "device_kind": str(jax.local_devices()[0].device_kind),
                "normalized_by": "demo return", "blind_key": BLIND_KEY,
-               "table": table, "runs": runs}
+               "table": table, "runs": runs, "preset": cfg.preset, "config": cfg.to_dict()}
     write_json(out / "results.json", results)
     if ev_rows:
         plot_curves(ev_rows, out / "learning_curve.png", x="env_steps",

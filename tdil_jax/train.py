@@ -60,6 +60,7 @@ def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_de
     for k in ("last", "oracle", "blind"):
         v = summary[f"{k}_return"]
         summary[f"{k}_normalized"] = None if v is None else v / demo_return
+    summary.update(preset=cfg.preset, config=cfg.to_dict())
     write_json(Path(out) / "summary.json", summary)
     return res, summary
 
@@ -123,8 +124,8 @@ def _main(args) -> int:
     env_and_demo = demos.load_for(cfg)  # validate the demo before anything is written or compiled
     cli.check_writable(out)
     path = f", reward path {cfg.reward_path}" if cfg.algo == "tdil" else ""
-    print(f"tdil: {cfg.method} on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs"
-          f"{path} -> {out}", file=sys.stderr)
+    print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {cfg.total_env_steps:,} env steps, "
+          f"{cfg.num_envs} envs{path} -> {out}", file=sys.stderr)
     print_cpu_note(cfg, env_and_demo, args.cpu)
     res, s = run_tdil(cfg, out, quiet=args.quiet, resume=bool(args.resume), env_and_demo=env_and_demo)
     def fmt(v):
@@ -154,7 +155,7 @@ def _main_sweep(args) -> int:
     env_and_demo = demos.load_for(cfg)
     cli.check_writable(out)
     n_runs = seeds * (1 if parsed is None else len(parsed[1]))
-    print(f"tdil: {cfg.method} on {cfg.env}, {n_runs} runs ({seeds} seeds"
+    print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {n_runs} runs ({seeds} seeds"
           f"{'' if parsed is None else f' x {parsed[0]}=' + ','.join(f'{v:g}' for v in parsed[1])}) in one "
           f"program, {cfg.total_env_steps:,} env steps each -> {out}", file=sys.stderr)
     print_cpu_note(cfg, env_and_demo, args.cpu)

@@ -47,8 +47,56 @@ def test_coerce_and_yaml(tmp_path):
 
 
 def test_shipped_yaml_configs_load():
-    from pathlib import Path
+    from tdil_jax.config import CONFIG_DIR, named_configs
 
-    for f in sorted((Path(__file__).parents[1] / "configs").glob("*.yaml")):
-        overrides = load_yaml(f)
+    assert {"reference", "hopper_fast"} <= set(named_configs())
+    for name in named_configs():
+        overrides = load_yaml(CONFIG_DIR / f"{name}.yaml")
         make_config(overrides.pop("env", "hopper"), overrides)
+
+
+MJX = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
+
+
+def _cli_config(argv):
+    import argparse
+
+    from tdil_jax import cli
+
+    p = argparse.ArgumentParser()
+    cli.add_config_args(p)
+    return cli.config_from_args(p.parse_args(argv)), p.format_help()
+
+
+def test_reference_is_the_authors_setting_in_full_on_every_task():
+    """--config reference: 1 env, 1 update per env step, batch 256, warm-up 2000, critic tau
+    1e-4, done ignored in bootstrapping (bootstrap_terminal), 3M steps, faithful per-batch
+    reward, and SPEC's defaults for the rest; no field left to the env's fast preset."""
+    cfgs = {env: _cli_config(["--env", env, "--config", "reference"])[0] for env in MJX}
+    for env, c in cfgs.items():
+        assert c.preset == "reference" and c.env == env
+        assert (c.num_envs, c.updates_per_iteration, c.batch_size, c.warmup_steps) == (1, 1, 256, 2000)
+        assert (c.tau, c.bootstrap_terminal, c.total_env_steps) == (1e-4, True, 3_000_000)
+        assert (c.reward_path, c.relabel_every, c.buffer_size, c.gamma) == ("faithful", 0, 1_000_000, 0.99)
+        assert c.hidden_sizes == c.disc_hidden_sizes == (256, 256, 256)
+        assert (c.actor_lr, c.critic_lr, c.disc_lr, c.alpha_pos, c.disc_tau) == (3e-4, 3e-4, 3e-4, 0.99, 1e-4)
+        same = {k: v for k, v in c.to_dict().items() if k != "env"}
+        assert same == {k: v for k, v in cfgs["hopper"].to_dict().items() if k != "env"}
+    fast = make_config("hopper")
+    assert fast.preset == "default" and fast.num_envs == 128  # the fast preset stays the default
+
+
+def test_config_flag_names_and_files(tmp_path):
+    c, help_text = _cli_config(["--env", "point"])
+    assert c.preset == "default"
+    assert "reference" in help_text and "hopper_fast" in help_text   # --help lists the names
+    c, _ = _cli_config(["--env", "hopper", "--config", "hopper_fast", "--set", "batch_size=256"])
+    assert (c.preset, c.reward_path, c.batch_size) == ("hopper_fast", "split_bf16", 256)
+    y = tmp_path / "mine.yaml"
+    y.write_text("batch_size: 128\n")
+    c, _ = _cli_config(["--env", "point", "--config", str(y)])
+    assert (c.preset, c.batch_size) == (str(y), 128)
+    for bad, match in (("nope", "unknown config name 'nope'; shipped: .*reference"),
+                       (str(tmp_path / "nope.yaml"), "does not exist")):
+        with pytest.raises(ConfigError, match=match):
+            _cli_config(["--env", "point", "--config", bad])

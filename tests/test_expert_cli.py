@@ -21,6 +21,8 @@ def test_expert_trains_resumes_and_collects(tmp_path):
     assert main(["--resume", str(out), "--steps", "928", "--collect", "3", "--quiet"]) == 0
     rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["env_steps"] == 928 and rows[-1]["grad_steps"] == 800
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["preset"] == "default" and summary["config"]["total_env_steps"] == 928
     d = demos.load(out / "demo_point.npz", num_demos=3, obs_size=2, action_size=2)
     assert d.num_episodes == 3 and np.all(d.episode_length == 20)
     meta = json.loads((out / "demo_point.json").read_text())

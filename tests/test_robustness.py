@@ -54,6 +54,7 @@ def out(tmp_path):
     (["--env", "point", "--beta", "1.5"], ["beta", "[0, 1]"]),
     (["--env", "point", "--set", "nonsense=1"], ["unknown config field", "nonsense"]),
     (["--env", "point", "--set", "batch_size=big"], ["batch_size", "not a valid int"]),
+    (["--env", "point", "--config", "referense"], ["unknown config name", "referense", "reference"]),
 ])
 def test_bad_flags_refused(capsys, out, argv, words):
     refused(capsys, [*argv, "--quiet", "--out", str(out)], *words, out=out)

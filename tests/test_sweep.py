@@ -320,6 +320,7 @@ def test_cli_seeds(cli_seeds, point_demo_path):
     res = json.loads((out / "results.json").read_text())
     assert res["num_runs"] == 3 and len(res["table"]) == 1
     assert [r["seed"] for r in res["runs"]] == [4, 5, 6]
+    assert res["preset"] == "default" and res["config"] == json.loads((out / "config.json").read_text())["config"]
     entry = res["table"][0]
     for k in ("final", "oracle", "blind"):
         assert entry[f"{k}_normalized"]["n"] == 3 and np.isfinite(entry[f"{k}_normalized"]["mean"])

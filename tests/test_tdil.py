@@ -115,6 +115,8 @@ def test_cli_smoke(point_demo_path, tmp_path):
     assert len(list((out / "policies").iterdir())) >= 2
     s = json.loads((out / "summary.json").read_text())
     assert s["oracle_return"] >= s["last_return"] and s["demo_return"] < 0
+    saved = json.loads((out / "config.json").read_text())["config"]   # the name and the full config
+    assert s["preset"] == saved["preset"] == "default" and s["config"] == saved and saved["num_demos"] == 2
 
 
 def test_cli_missing_demo_says_how_to_make_one(tmp_path, capsys):
