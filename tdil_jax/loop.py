@@ -195,16 +195,20 @@ def _select(selection: dict, row: dict, state, best: dict) -> None:
     selection["last"] = {"env_steps": row["env_steps"], "eval/return": row["eval/return"]}
 
 
+def decrease_ratio(blind, oracle):
+    """The paper's blind-selection decrease ratio (blind - oracle) / |oracle| (None if undefined)."""
+    return None if oracle in (None, 0) or blind is None else (blind - oracle) / abs(oracle)
+
+
 def summary_returns(selection: dict) -> dict:
     """Last / oracle / blind returns and the blind-selection decrease ratio (blind - oracle) / oracle."""
     last = selection.get("last", {}).get("eval/return")
     oracle = selection.get("oracle", {}).get("eval/return")
     blind = selection.get("blind", {}).get("eval/return")
-    ratio = None if oracle in (None, 0) or blind is None else (blind - oracle) / abs(oracle)
     return {"last_return": last, "oracle_return": oracle, "blind_return": blind,
             "oracle_env_steps": selection.get("oracle", {}).get("env_steps"),
             "blind_env_steps": selection.get("blind", {}).get("env_steps"),
-            "blind_decrease_ratio": ratio}
+            "blind_decrease_ratio": decrease_ratio(blind, oracle)}
 
 
 @jax.jit

@@ -239,8 +239,11 @@ def run_returns(rows: list[dict], demo_return: float, blind_key: str = "eval/rel
     scored = [r for r in ev if r.get(blind_key) is not None and np.isfinite(r[blind_key])]
     blind_row = max(scored, key=lambda r: r[blind_key]) if scored else None  # first max wins
     blind = None if blind_row is None else blind_row["eval/return"]
+    from tdil_jax.loop import decrease_ratio
+
     out = {"final_return": final, "oracle_return": oracle, "blind_return": blind,
-           "blind_env_steps": None if blind_row is None else blind_row["env_steps"]}
+           "blind_env_steps": None if blind_row is None else blind_row["env_steps"],
+           "blind_decrease_ratio": decrease_ratio(blind, oracle)}
     for k in ("final", "oracle", "blind"):
         v = out[f"{k}_return"]
         out[f"{k}_normalized"] = None if v is None else v / demo_return

@@ -57,3 +57,26 @@ TINY_TDIL = dict(TINY_SAC, episode_length=20, disc_hidden_sizes=(32, 32), chunk_
 
 def tiny_tdil(**kw):
     return make_config("point", {**TINY_TDIL, **kw})
+
+
+# launch/paper.sh's programs at tiny sizes: 3 seeds from --seed 4 (seeds 4, 5, 6), the fast
+# preset, 2 chunks of 40 updates after the 128-step warm-up (short chunks keep the vmapped
+# runs within test_sweep.REL_TOL of single runs).
+PAPER_TINY = dict(seeds=3, steps=208, fast=True)
+
+
+def paper_extra(demo_path) -> list[str]:
+    return ["--demo", str(demo_path), "--seed", "4", *tiny_cli(chunk_env_steps=40, eval_every=40)]
+
+
+@pytest.fixture(scope="session")
+def paper_main(point_demo_path, tmp_path_factory):
+    """The paper's `main` table on point: its programs tdil+bc and tdil+irl run in-process
+    through tdil_jax.paper.run, as launch/paper.sh would run them. Returns OUT/main."""
+    from tdil_jax import paper
+    from tdil_jax.train import main
+
+    out = tmp_path_factory.mktemp("paper")
+    assert paper.run(["main"], ["point"], out_root=out, train=main, log=lambda *a: None,
+                     extra=paper_extra(point_demo_path), **PAPER_TINY) == 0
+    return out / "main"

@@ -17,7 +17,7 @@ from tdil_jax import demos, sweep
 from tdil_jax.config import ConfigError, make_config
 from tdil_jax.tdil import make_tdil_trainer
 
-from conftest import tiny_cli, tiny_tdil
+from conftest import PAPER_TINY, paper_extra, tiny_tdil
 
 R = 4          # runs in the batched fixture (divisible by the 4 simulated devices)
 CHUNKS = 2
@@ -279,22 +279,27 @@ def test_results_from_rows():
     (e,) = sweep.summarize(rows, runs, 10.0, "beta")
     assert runs[0]["final_return"] == 20.0 and runs[0]["oracle_return"] == 30.0
     assert runs[0]["blind_return"] == 10.0 and runs[1]["blind_return"] == 50.0
+    assert runs[0]["blind_decrease_ratio"] == pytest.approx(-2 / 3) and runs[1]["blind_decrease_ratio"] == 0.0
     assert e["final_normalized"]["mean"] == pytest.approx(3.5) and e["final_normalized"]["std"] == pytest.approx(1.5)
     assert e["oracle_normalized"]["mean"] == pytest.approx(4.0)
     assert e["blind_normalized"]["mean"] == pytest.approx(3.0)
 
 
 @pytest.fixture(scope="module")
-def cli_seeds(point_demo_path, tmp_path_factory):
-    """`--seeds 3 --seed 4` through the command line (runs on seeds 4, 5, 6) and the single
-    run `--seed 5`, both with 2 chunks of 40 updates (EQ, see REL_TOL)."""
+def cli_seeds(paper_main, point_demo_path, tmp_path_factory):
+    """Program tdil+bc of the paper's main table at tiny size (conftest.paper_main:
+    `--seeds 3 --seed 4`, runs on seeds 4, 5, 6, 2 chunks of 40 updates as EQ) and the single
+    run `--seed 5` of the same command."""
+    from tdil_jax import paper
     from tdil_jax.train import main
 
-    base = tmp_path_factory.mktemp("cli_seeds")
-    flags = ["--env", "point", "--demo", str(point_demo_path), "--steps", "208", "--quiet", *tiny_cli(**EQ)]
-    assert main([*flags, "--seed", "4", "--seeds", "3", "--out", str(base / "sweep")]) == 0
-    assert main([*flags, "--seed", "5", "--out", str(base / "single")]) == 0
-    return base / "sweep", base / "single"
+    argv = paper.program_argv("main", "point", paper.TDIL_BC, out_root=paper_main.parent,
+                              extra=paper_extra(point_demo_path), **PAPER_TINY)
+    i = argv.index("--seeds")
+    del argv[i:i + 2]
+    single = tmp_path_factory.mktemp("cli_seeds") / "single"
+    assert main([*argv[:-1], str(single), "--seed", "5"]) == 0
+    return Path(argv[-1]), single
 
 
 def _restore_final(run_dir, cfg_dir, demo_path):
