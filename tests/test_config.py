@@ -90,6 +90,8 @@ def test_config_flag_names_and_files(tmp_path):
     c, help_text = _cli_config(["--env", "point"])
     assert c.preset == "default"
     assert "reference" in help_text and "hopper_fast" in help_text   # --help lists the names
+    assert _cli_config(["--env", "hopper", "--cpu"])[0].preset == "cpu"
+    assert _cli_config(["--env", "hopper", "--cpu", "--config", "reference"])[0].preset == "cpu+reference"
     c, _ = _cli_config(["--env", "hopper", "--config", "hopper_fast", "--set", "batch_size=256"])
     assert (c.preset, c.reward_path, c.batch_size) == ("hopper_fast", "split_bf16", 256)
     y = tmp_path / "mine.yaml"
