@@ -29,26 +29,6 @@ def test_td_loss_closed_form(c, alpha):
     assert float(m["td/acc_pos"]) == float(c > 0) and float(m["td/acc_hard"]) == float(c < 0)
 
 
-def test_hard_accuracy_is_logged_but_not_trained_without_hard_negatives():
-    """The paper's accuracy-without-HN figure needs acc_hard of a D trained without them: the
-    reversed pairs are evaluated (same accuracy as with them) but carry no gradient."""
-    net = PairDiscriminator((8,))
-    params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 3)), jnp.zeros((1, 3)))
-    obs = jax.random.normal(jax.random.PRNGKey(1), (16, 3))
-    nxt = obs + 0.3 * jax.random.normal(jax.random.PRNGKey(2), (16, 3))
-    (_, with_hn), _ = jax.value_and_grad(D.td_loss, argnums=1, has_aux=True)(net.apply, params, obs, nxt, 0.9, True)
-    (loss, m), g = jax.value_and_grad(D.td_loss, argnums=1, has_aux=True)(net.apply, params, obs, nxt, 0.9, False)
-    assert set(m) == set(with_hn) == {"td/loss", "td/acc_pos", "td/acc_easy", "td/acc_hard"}
-    assert float(m["td/acc_hard"]) == float(with_hn["td/acc_hard"])
-    # the gradient is that of the 2B-sample loss alone
-    def two_sets(p):
-        lp, le = net.apply(p, obs, nxt), net.apply(p, obs, jnp.roll(nxt, 1, axis=0))
-        return jnp.mean(jnp.concatenate([0.9 * jax.nn.softplus(-lp), 0.1 * jax.nn.softplus(le)]))
-    want_loss, want_g = jax.value_and_grad(two_sets)(params)
-    np.testing.assert_allclose(loss, want_loss, rtol=1e-6)
-    jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-8), g, want_g)
-
-
 def test_negatives_are_what_spec_says():
     obs = jnp.arange(10.0).reshape(5, 2)
     nxt = obs + 0.5
@@ -96,6 +76,27 @@ def disc():
     params = jax.tree_util.tree_map(lambda x: x + 0.1 * jax.random.normal(jax.random.PRNGKey(1), x.shape),
                                     params)
     return net, params
+
+
+def test_hard_accuracy_is_logged_but_not_trained_without_hard_negatives(disc):
+    """The paper's accuracy-without-HN figure needs acc_hard of a D trained without them: the
+    reversed pairs are evaluated (same accuracy as with them) but carry no gradient."""
+    net, params = disc
+    obs = jax.random.normal(jax.random.PRNGKey(1), (16, 5))
+    nxt = obs + 0.3 * jax.random.normal(jax.random.PRNGKey(2), (16, 5))
+    grad = jax.jit(jax.value_and_grad(lambda p, hard: D.td_loss(net.apply, p, obs, nxt, 0.9, hard), has_aux=True),
+                   static_argnums=1)
+    (_, with_hn), _ = grad(params, True)
+    (loss, m), g = grad(params, False)
+    assert set(m) == set(with_hn) == {"td/loss", "td/acc_pos", "td/acc_easy", "td/acc_hard"}
+    assert float(m["td/acc_hard"]) == float(with_hn["td/acc_hard"])
+    # the gradient is that of the 2B-sample loss alone
+    def two_sets(p):
+        lp, le = net.apply(p, obs, nxt), net.apply(p, obs, jnp.roll(nxt, 1, axis=0))
+        return jnp.mean(jnp.concatenate([0.9 * jax.nn.softplus(-lp), 0.1 * jax.nn.softplus(le)]))
+    want_loss, want_g = jax.jit(jax.value_and_grad(two_sets))(params)
+    np.testing.assert_allclose(loss, want_loss, rtol=1e-6)
+    jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-8), g, want_g)
 
 
 def test_reward_equals_explicit_double_loop(disc):

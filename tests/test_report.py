@@ -5,7 +5,6 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -94,15 +93,19 @@ def test_paper_plan_links_shared_programs_and_skips_finished_ones(tmp_path):
     assert all("--config" not in argv and argv[argv.index("--seeds") + 1] == "5" for *_, argv in fast)
 
 
-def test_paper_sh_dry_run(tmp_path):
+def test_paper_sh_dry_run(tmp_path, capsys):
+    # the script passes its arguments through (--help exits before anything heavy is imported)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.run(["bash", str(ROOT / "launch" / "paper.sh"), "demos", "point", "--dry-run", "--out",
-                        str(tmp_path), "--", "--demo", "d.npz"], capture_output=True, text=True, env=env)
-    assert p.returncode == 0, p.stderr
-    cmds = [l for l in p.stdout.splitlines() if l.startswith("python -m tdil_jax.train")]
+    p = subprocess.run(["bash", str(ROOT / "launch" / "paper.sh"), "--help"], capture_output=True, text=True,
+                       env=env)
+    assert p.returncode == 0 and all(t in p.stdout for t in paper.TABLES), p.stderr
+    assert paper.main(["demos", "point", "--dry-run", "--out", str(tmp_path), "--", "--demo", "d.npz"]) == 0
+    cmds = [l for l in capsys.readouterr().out.splitlines() if l.startswith("python -m tdil_jax.train")]
     assert len(cmds) == 3 and all("--seeds 5 --steps 3000000" in c and c.count("--demo d.npz") == 1 for c in cmds)
     assert [c.split("--num-demos ")[1][0] for c in cmds] == ["1", "2", "3"]
     assert not any(tmp_path.iterdir())            # a dry run writes nothing
-    bad = subprocess.run([sys.executable, "-m", "tdil_jax.paper", "tables", "point"], capture_output=True,
-                         text=True, env=env)
-    assert bad.returncode == 2 and "unknown table 'tables'" in bad.stderr
+    for bad in (["tables", "point"], ["main", "hoper"]):
+        with pytest.raises(SystemExit) as e:
+            paper.main(bad)
+        assert e.value.code == 2
+    assert "unknown environment 'hoper'" in capsys.readouterr().err
