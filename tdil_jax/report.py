@@ -95,14 +95,15 @@ def _markdown(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
 
 
-def render(table_dir, name: Optional[str] = None) -> str:
-    """The markdown of the table in `table_dir` (its name: the directory's, unless given)."""
+def render(table_dir, name: Optional[str] = None, spec: Optional[Table] = None) -> str:
+    """The markdown of the table in `table_dir` in the layout of table `name` (default: the
+    directory's name), or of `spec` if given."""
     table_dir = Path(table_dir)
     cells = load_cells(table_dir) if table_dir.is_dir() else {}
     if not cells:
         raise ReportError(f"{str(table_dir)!r} holds no finished runs (<env>/<program>/results.json); "
                           f"run launch/paper.sh first")
-    spec = table_spec(name or table_dir.name, cells)
+    spec = spec or table_spec(name or table_dir.name, cells)
     envs = sorted(cells)
     get = lambda env, col: cells[env].get((col.program, col.value))
     parts = [f"### {spec.title}", ""]

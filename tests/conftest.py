@@ -70,13 +70,14 @@ def paper_extra(demo_path) -> list[str]:
 
 
 @pytest.fixture(scope="session")
-def paper_main(point_demo_path, tmp_path_factory):
-    """The paper's `main` table on point: its programs tdil+bc and tdil+irl run in-process
-    through tdil_jax.paper.run, as launch/paper.sh would run them. Returns OUT/main."""
+def paper_alpha(point_demo_path, tmp_path_factory):
+    """The paper's `alpha` table on point: its one program (tdil+bc, 3 seeds x the 4 alpha
+    values in one vmapped program) run in-process through tdil_jax.paper.run, as
+    launch/paper.sh would run it. Returns OUT/alpha."""
     from tdil_jax import paper
     from tdil_jax.train import main
 
     out = tmp_path_factory.mktemp("paper")
-    assert paper.run(["main"], ["point"], out_root=out, train=main, log=lambda *a: None,
+    assert paper.run(["alpha"], ["point"], out_root=out, train=main, log=lambda *a: None,
                      extra=paper_extra(point_demo_path), **PAPER_TINY) == 0
-    return out / "main"
+    return out / "alpha"

@@ -285,21 +285,26 @@ def test_results_from_rows():
     assert e["blind_normalized"]["mean"] == pytest.approx(3.0)
 
 
+RUN = 10   # of the alpha program: alpha index 10 // 3 = 3 (0.99, the default), seed 4 + 10 % 3 = 5
+
+
 @pytest.fixture(scope="module")
-def cli_seeds(paper_main, point_demo_path, tmp_path_factory):
-    """Program tdil+bc of the paper's main table at tiny size (conftest.paper_main:
-    `--seeds 3 --seed 4`, runs on seeds 4, 5, 6, 2 chunks of 40 updates as EQ) and the single
-    run `--seed 5` of the same command."""
+def cli_seeds(paper_alpha, point_demo_path, tmp_path_factory):
+    """The program of the paper's alpha table at tiny size (conftest.paper_alpha:
+    `--seeds 3 --seed 4 --sweep alpha_pos=0.5,0.67,0.9,0.99`, 12 runs, 2 chunks of 40 updates
+    as EQ) and the single run `--seed 5` of the same command without the sweep."""
     from tdil_jax import paper
     from tdil_jax.train import main
 
-    argv = paper.program_argv("main", "point", paper.TDIL_BC, out_root=paper_main.parent,
+    table = paper.TABLES["alpha"]
+    argv = paper.program_argv("alpha", "point", table.programs[0], out_root=paper_alpha.parent,
                               extra=paper_extra(point_demo_path), **PAPER_TINY)
-    i = argv.index("--seeds")
-    del argv[i:i + 2]
+    for flag in ("--seeds", "--sweep"):
+        i = argv.index(flag)
+        del argv[i:i + 2]
     single = tmp_path_factory.mktemp("cli_seeds") / "single"
     assert main([*argv[:-1], str(single), "--seed", "5"]) == 0
-    return Path(argv[-1]), single
+    return paper_alpha / "point" / "alpha", single
 
 
 def _restore_final(run_dir, cfg_dir, demo_path):
@@ -317,19 +322,21 @@ def _restore_final(run_dir, cfg_dir, demo_path):
 def test_cli_seeds(cli_seeds, point_demo_path):
     out, _ = cli_seeds
     rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
-    assert {r["seed"] for r in rows} == {0, 1, 2}
-    for s in (0, 1, 2):
+    assert {r["seed"] for r in rows} == set(range(12))
+    for s in (0, RUN, 11):
         mine = [r for r in rows if r["seed"] == s]
         assert mine[-1]["env_steps"] >= 208 and "eval/relative_reward" in mine[-1]
+        assert mine[-1]["sweep/alpha_pos"] == pytest.approx((0.5, 0.67, 0.9, 0.99)[s // 3])
         assert any((out / f"run{s}" / "checkpoints").iterdir())
     res = json.loads((out / "results.json").read_text())
-    assert res["num_runs"] == 3 and len(res["table"]) == 1
-    assert [r["seed"] for r in res["runs"]] == [4, 5, 6]
+    assert res["num_runs"] == 12 and [e["value"] for e in res["table"]] == [0.5, 0.67, 0.9, 0.99]
+    assert [r["seed"] for r in res["runs"]] == [4, 5, 6] * 4        # every value sees seeds 4, 5, 6
     assert res["preset"] == "default" and res["config"] == json.loads((out / "config.json").read_text())["config"]
-    entry = res["table"][0]
-    for k in ("final", "oracle", "blind"):
-        assert entry[f"{k}_normalized"]["n"] == 3 and np.isfinite(entry[f"{k}_normalized"]["mean"])
+    for entry in res["table"]:
+        for k in ("final", "oracle", "blind"):
+            assert entry[f"{k}_normalized"]["n"] == 3 and np.isfinite(entry[f"{k}_normalized"]["mean"])
     assert (out / "learning_curve.png").stat().st_size > 1000
+    assert (out / "learning_curve_alpha_pos=0.5.png").stat().st_size > 1000
     # each run's checkpoint is a single-run TrainState of its own
     got = [_restore_final(out / f"run{s}", out, point_demo_path) for s in (0, 1)]
     assert int(got[0].env_steps) == int(got[1].env_steps) == rows[-1]["env_steps"]
@@ -338,19 +345,22 @@ def test_cli_seeds(cli_seeds, point_demo_path):
 
 
 def test_cli_seeds_run_i_is_the_single_run_with_seed_root_plus_i(cli_seeds, point_demo_path):
-    """Run 1 of `--seeds 3 --seed 4` against the single run `--seed 5`, from the files both
-    commands wrote. Bit for bit: the training key, counters, buffer positions and flags (all
-    integer/bool/key leaves) after training, and (test_batched_equals_single_runs) every
-    leaf of the initial and prefilled state. Float leaves after training: within REL_TOL,
-    not bitwise. The vmapped program reduces over [R, B] where the single one reduces over
-    [B], and XLA orders such float sums differently (measured on CPU: a jnp.mean / sum over
-    a [64, 32] array differs in the last bit under vmap while the matmuls agree), so the
-    trained floats of a batched run are 1-ulp-level away from the single run's (<= 6e-8
-    absolute after 40 updates on this env) and no setting of the program makes them equal."""
+    """Run 10 of `--seeds 3 --seed 4 --sweep alpha_pos=...` (seed 5, alpha 0.99 = the default)
+    against the single run `--seed 5`, from the files both commands wrote. The seed of a run
+    comes from `run_seeds` alone, with or without a sweep, so this is the `--seeds N` case.
+    Bit for bit: the training key, counters, buffer positions and flags (every integer, bool
+    and key leaf) after training, and (test_batched_equals_single_runs) every leaf of the
+    initial and prefilled state. Float leaves after training: within REL_TOL, not bitwise.
+    The vmapped program reduces over [R, B] where the single one reduces over [B], and XLA
+    orders such float sums differently (measured on CPU: a jnp.mean / sum over a [64, 32]
+    array differs in the last bit under vmap while the matmuls agree), so the trained floats
+    of a batched run are 1-ulp-level away from the single run's (<= 6e-8 absolute after 40
+    updates on this env) and no setting of the program makes them equal."""
     sweep_dir, single_dir = cli_seeds
-    a = _host(_restore_final(sweep_dir / "run1", sweep_dir, point_demo_path))
+    a = _host(_restore_final(sweep_dir / f"run{RUN}", sweep_dir, point_demo_path))
     b = _host(_restore_final(single_dir, single_dir, point_demo_path))
     np.testing.assert_array_equal(a.key, b.key)
+    assert float(a.hparams["alpha_pos"]) == float(b.hparams["alpha_pos"]) == np.float32(0.99)
     assert_close_leaves(a, b)        # integers, bools and keys exactly; floats within REL_TOL
     # the recorded configs differ in nothing but the seed (the sweep's is the root seed)
     ca = json.loads((sweep_dir / "config.json").read_text())["config"]
@@ -358,7 +368,7 @@ def test_cli_seeds_run_i_is_the_single_run_with_seed_root_plus_i(cli_seeds, poin
     assert {k for k in ca if ca[k] != cb[k]} == {"seed"} and (ca["seed"], cb["seed"]) == (4, 5)
     # same evaluations: same steps, same episodes (eval keys from seed 5), returns to rounding
     rows_a = [json.loads(l) for l in (sweep_dir / "metrics.jsonl").read_text().splitlines()]
-    rows_a = [r for r in rows_a if r["seed"] == 1 and "eval/return" in r]
+    rows_a = [r for r in rows_a if r["seed"] == RUN and "eval/return" in r]
     rows_b = [json.loads(l) for l in (single_dir / "metrics.jsonl").read_text().splitlines()]
     rows_b = [r for r in rows_b if "eval/return" in r]
     assert [r["env_steps"] for r in rows_a] == [r["env_steps"] for r in rows_b] and len(rows_b) == 2
