@@ -23,7 +23,7 @@ def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> 
     p.add_argument("--seed", type=int, default=None, help="root seed")
     p.add_argument("--num-envs", type=int, default=None, help="parallel environments")
     p.add_argument("--config", default=None, metavar="NAME|FILE",
-                   help=f"a named config shipped in tdil_jax/configs/ ({', '.join(named_configs())}; "
+                   help=f"a named config shipped in configs/ ({', '.join(named_configs())}; "
                         f"reference = the authors' setting in full) or a YAML file of overrides; "
                         f"default: the env's fast preset")
     p.add_argument("--cpu", action="store_true",

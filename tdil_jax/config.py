@@ -1,7 +1,7 @@
 """Run configuration: one frozen, validated dataclass shared by the CLIs and notebooks.
 
 Presets per environment live in code (`PRESETS`: the fast default); YAML files only
-override fields. Named configs ship with the package in `tdil_jax/configs/NAME.yaml`
+override fields. Named configs are the repository's `configs/NAME.yaml`
 (`--config reference`: the authors' setting); `Config.preset` records which one a run used.
 Every field is documented where it is declared. Fields marked ``static`` fix shapes or loop
 lengths (they change the compiled program); the others are plain numbers that a
@@ -285,17 +285,18 @@ def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None,
     return Config(**values)
 
 
-CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+# the repository's configs/ folder (beside the package in a clone or an editable install)
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
 
 def named_configs() -> list[str]:
-    """Names of the configs shipped in tdil_jax/configs/ (`--config NAME`)."""
+    """Names of the YAML configs in the repository's configs/ (`--config NAME`)."""
     return sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
 
 
 def resolve_config(name_or_path: str) -> tuple[str, Path]:
     """(preset name, YAML path) of `--config`: an existing file is used as given (its name is
-    the path); otherwise a shipped name, e.g. 'reference' -> tdil_jax/configs/reference.yaml."""
+    the path); otherwise a shipped name, e.g. 'reference' -> configs/reference.yaml."""
     p = Path(name_or_path)
     if p.is_file():
         return str(name_or_path), p
@@ -305,7 +306,8 @@ def resolve_config(name_or_path: str) -> tuple[str, Path]:
                           f"config name ({names})")
     shipped = CONFIG_DIR / f"{name_or_path}.yaml"
     if not shipped.is_file():
-        raise ConfigError(f"unknown config name {str(name_or_path)!r}; shipped: {names} (or pass a YAML file)")
+        raise ConfigError(f"unknown config name {str(name_or_path)!r}; in {CONFIG_DIR}: {names or 'none'} "
+                          f"(or pass a YAML file)")
     return str(name_or_path), shipped
 
 
