@@ -98,7 +98,7 @@ def test_config_flag_names_and_files(tmp_path):
     y.write_text("batch_size: 128\n")
     c, _ = _cli_config(["--env", "point", "--config", str(y)])
     assert (c.preset, c.batch_size) == (str(y), 128)
-    for bad, match in (("nope", "unknown config name 'nope'; shipped: .*reference"),
+    for bad, match in (("nope", "unknown config name 'nope'; in .*configs: .*reference"),
                        (str(tmp_path / "nope.yaml"), "does not exist")):
         with pytest.raises(ConfigError, match=match):
             _cli_config(["--env", "point", "--config", bad])
