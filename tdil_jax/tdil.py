@@ -152,13 +152,13 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
 
     def one_update(carry, k):
         sac_state, t, buf, hp = carry
-        (k_dbatch, k_gagent, k_gexpert, k_abatch, k_ebatch, k_actor, k_critic,
-         k_critic_e) = jax.random.split(k, 8)
+        k_dbatch, k_gbatch, k_abatch, k_ebatch, k_actor, k_critic, k_critic_e = jax.random.split(k, 7)
         # 1. transition discriminator + target
         t, m_td = tdil.disc_step(t, buffer_lib.sample(buf, k_dbatch, B), hp)
         m = dict(m_td)
         # 2. GAIL discriminator
-        if tdil.use_gail:
+        if tdil.use_gail:  # its own key per draw; split from k_gbatch so the other keys stay put
+            k_gagent, k_gexpert = jax.random.split(k_gbatch)
             t, m_g = tdil.gail_step(t, buffer_lib.sample(buf, k_gagent, B),
                                     sample_expert(t.expert, k_gexpert, B))
             m.update(m_g)

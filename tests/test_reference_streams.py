@@ -10,10 +10,25 @@ from tdil_jax import demos
 import reference_streams as ref
 
 
+def _without_added(files):
+    """The run files as JSON, less the fields added on purpose since the reference was taken
+    (issue 19: `preset` records the named config a run used)."""
+    out = {}
+    for name, fs in files.items():
+        out[name] = {}
+        for f, text in fs.items():
+            d = json.loads(text)
+            if isinstance(d.get("config"), dict):
+                d["config"].pop("preset", None)
+            d.pop("preset", None)
+            out[name][f] = d
+    return out
+
+
 def test_single_run_streams_match_the_reference(tmp_path):
     saved, info = np.load(ref.REF_NPZ), json.loads(ref.REF_JSON.read_text())
     streams, files = ref.run_streams(ref.configs(info["configs"]), tmp_path)
-    assert files == info["files"]  # config.json and selection.json, byte for byte
+    assert _without_added(files) == _without_added(info["files"])  # config.json and selection.json
     got = {f"{name}|{k}": v for name, a in streams.items() for k, v in a.items()}
     assert sorted(got) == sorted(saved.files)
     differ = [k for k in saved.files if got[k].dtype != saved[k].dtype or got[k].shape != saved[k].shape
