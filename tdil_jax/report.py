@@ -158,7 +158,7 @@ def render(table_dir, name: Optional[str] = None, spec: Optional[Table] = None) 
 
 def plot(table_dir, name: Optional[str] = None) -> list[Path]:
     """curves_<env>.png: the normalised-return curve of each column, mean ± std over seeds."""
-    from tdil_jax.logger import plot_bands
+    from tdil_jax.plots import plot_bands
 
     table_dir = Path(table_dir)
     cells = load_cells(table_dir)
