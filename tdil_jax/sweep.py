@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from tdil_jax.config import Config, ConfigError
+from tdil_jax.trainer import iterations_done
 
 # config field -> key in state.hparams
 HPARAM_FIELDS = {"gamma": "gamma", "tau": "tau", "disc_tau": "disc_tau", "alpha_pos": "alpha_pos",
@@ -96,6 +97,15 @@ def make_batched(trainer, num_runs: int) -> BatchedTrainer:
         _check(keys)
         return init_v(keys)
 
+    def chunk_v(states):
+        # The runs step in lockstep, so run 0's iteration index is every run's; passed
+        # unbatched, it keeps the trainer's per-iteration branches (TDIL's relabel) real
+        # branches instead of selects that compute both sides every iteration.
+        if trainer.train_chunk_from is None:
+            return jax.vmap(trainer.train_chunk)(states)
+        first = iterations_done(trainer.cfg, states.env_steps[0])
+        return jax.vmap(trainer.train_chunk_from, in_axes=(0, None))(states, first)
+
     def evaluate(states, keys):
         _check(keys)
         return eval_v(states, keys)
@@ -103,7 +113,7 @@ def make_batched(trainer, num_runs: int) -> BatchedTrainer:
     return BatchedTrainer(
         trainer=trainer, num_runs=num_runs, init=init,
         prefill=jax.jit(jax.vmap(trainer.prefill), donate_argnums=0),
-        train_chunk=jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0),
+        train_chunk=jax.jit(chunk_v, donate_argnums=0),
         evaluate=evaluate)
 
 

@@ -36,7 +36,6 @@ class TDILState:
     gail_opt_state: Any
     expert: ExpertData
     expert_reward: Any = None   # [N] stored R_TDIL of the demo's next states (relabel_every > 0)
-    iteration: Any = None       # int32 training iterations done (relabel_every > 0)
 
 
 class TDIL:
@@ -74,8 +73,7 @@ class TDIL:
                          disc_opt_state=self.td_opt.init(td_params), gail_params=gail_params,
                          gail_opt_state=self.gail_opt.init(gail_params) if self.use_gail else None,
                          expert=expert,
-                         expert_reward=jnp.zeros((expert.obs.shape[0],)) if amortised else None,
-                         iteration=jnp.int32(0) if amortised else None)
+                         expert_reward=jnp.zeros((expert.obs.shape[0],)) if amortised else None)
 
     def tdil_reward(self, t: TDILState, next_obs):
         """R_TDIL(s') from D_hat against every expert next state (Eq. 7)."""
@@ -144,11 +142,10 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         """Amortised path: a new transition's stored reward is R_TDIL from the current D_hat."""
         return t, tr.replace(reward=tdil.tdil_reward(t, tr.next_obs))
 
-    def every_iteration(t: TDILState, buf, hp):
+    def every_iteration(t: TDILState, buf, hp, iteration):
         """Amortised path: relabel the buffer and the demo every `relabel_every` iterations."""
-        t, buf = jax.lax.cond(t.iteration % cfg.relabel_every == 0, lambda a: tdil.relabel(*a),
-                              lambda a: a, (t, buf))
-        return t.replace(iteration=t.iteration + 1), buf
+        return jax.lax.cond(iteration % cfg.relabel_every == 0, lambda a: tdil.relabel(*a),
+                            lambda a: a, (t, buf))
 
     def one_update(carry, k):
         sac_state, t, buf, hp = carry

@@ -41,6 +41,9 @@ class Trainer(NamedTuple):
     prefill: Callable        # TrainState -> TrainState (jitted, donated)
     train_chunk: Callable    # TrainState -> (TrainState, metrics) (jitted, donated)
     evaluate: Callable       # (TrainState, key) -> dict of [episodes] arrays (jitted)
+    # (TrainState, first_iteration) -> (TrainState, metrics), not jitted: the chunk with its
+    # iteration index passed in, so a batched trainer can pass it unbatched (see sweep.make_batched)
+    train_chunk_from: Optional[Callable] = None
 
 
 def reduce_chunk_metrics(ms: dict, infos) -> dict:
@@ -86,28 +89,34 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
     calls of `update` in an inner scan. `train_chunk` scans K iterations, jitted once with
     the state donated; `prefill` is the warm-up scan. `init_extra(key)` builds the
     algorithm's own state (`TrainState.extra`); `evaluate(state, key)` defaults to plain
-    deterministic episodes. `on_iteration(extra, buffer, hparams) -> (extra, buffer)` if given
-    runs after the insert and before the updates of every training iteration (TDIL's
-    amortised relabelling of the buffer)."""
+    deterministic episodes. `on_iteration(extra, buffer, hparams, iteration) -> (extra, buffer)`
+    if given runs after the insert and before the updates of every training iteration (TDIL's
+    amortised relabelling of the buffer); `iteration` counts training iterations from 0 and
+    is unbatched under the sweep's vmap, so a `lax.cond` on it stays a branch there instead
+    of becoming a select that runs both sides for every run."""
     G, K = cfg.updates_per_iteration, cfg.iterations_per_chunk
     env_step = make_env_step(benv, sac.act, on_transition)
     warmup = make_prefill(env_step, cfg.warmup_iterations)
 
-    def train_step(state: TrainState, _):
+    def train_step(state: TrainState, iteration):
         key, k_env, k_update = jax.random.split(state.key, 3)
         env_state, buf, extra, _, info = env_step(state.sac.actor_params, state.env_state, state.buffer,
                                                   state.extra, state.hparams, k_env)
         if on_iteration is not None:
-            extra, buf = on_iteration(extra, buf, state.hparams)
+            extra, buf = on_iteration(extra, buf, state.hparams, iteration)
         (sac_state, extra, _, _), ms = jax.lax.scan(
             update, (state.sac, extra, buf, state.hparams), jax.random.split(k_update, G))
         state = state.replace(sac=sac_state, extra=extra, buffer=buf, env_state=env_state, key=key,
                               env_steps=state.env_steps + cfg.num_envs, grad_steps=state.grad_steps + G)
         return state, ({k: jnp.mean(v) for k, v in ms.items()}, info)
 
-    def train_chunk(state: TrainState):
-        state, (ms, infos) = jax.lax.scan(train_step, state, None, length=K)
+    def train_chunk_from(state: TrainState, first_iteration):
+        iterations = first_iteration + jnp.arange(K, dtype=jnp.int32)
+        state, (ms, infos) = jax.lax.scan(train_step, state, iterations)
         return state, reduce_chunk_metrics(ms, infos)
+
+    def train_chunk(state: TrainState):
+        return train_chunk_from(state, iterations_done(cfg, state.env_steps))
 
     def prefill(state: TrainState) -> TrainState:
         key, k_prefill = jax.random.split(state.key)
@@ -130,7 +139,13 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
 
     return Trainer(cfg=cfg, sac=sac, env=env, init=jax.jit(init),
                    prefill=jax.jit(prefill, donate_argnums=0),
-                   train_chunk=jax.jit(train_chunk, donate_argnums=0), evaluate=jax.jit(evaluate))
+                   train_chunk=jax.jit(train_chunk, donate_argnums=0), evaluate=jax.jit(evaluate),
+                   train_chunk_from=train_chunk_from)
+
+
+def iterations_done(cfg, env_steps):
+    """Training iterations done so far (warm-up excluded), from the env-step counter."""
+    return (env_steps - cfg.warmup_iterations * cfg.num_envs) // cfg.num_envs
 
 
 def sac_update(sac: SAC, batch_size: int) -> UpdateFn:

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from tdil_jax import demos
+from tdil_jax.sweep import make_batched
 from tdil_jax.tdil import TDIL, make_tdil_trainer
+from tdil_jax.trainer import iterations_done
 
 from conftest import tiny_tdil
 
@@ -40,7 +42,7 @@ def test_stored_rewards_are_r_tdil_of_d_hat(pair):
     want = np.asarray(tdil.tdil_reward(s.extra, s.buffer.data.next_obs[:n]))
     np.testing.assert_allclose(s.buffer.data.reward[:n], want, rtol=1e-5)
     np.testing.assert_allclose(s.extra.expert_reward, tdil.tdil_reward(s.extra, s.extra.expert.next_obs), rtol=1e-5)
-    assert int(s.extra.iteration) == cfg.iterations_per_chunk
+    assert int(iterations_done(cfg, s.env_steps)) == cfg.iterations_per_chunk
 
 
 def test_relabel_covers_the_filled_part_only(pair):
@@ -51,3 +53,34 @@ def test_relabel_covers_the_filled_part_only(pair):
     r = np.asarray(relabelled.data.reward)
     np.testing.assert_allclose(r[:37], tdil.tdil_reward(s.extra, buf.data.next_obs[:37]), rtol=1e-5)
     assert np.all(r[37:] == 0)
+
+
+def _relabel_conds(closed):
+    """The `cond` equations anywhere in a jaxpr whose branch runs a while loop: TDIL's
+    relabel (a fori loop over the buffer's filled blocks) under its every-K-iterations cond."""
+    found, todo = 0, [closed.jaxpr]
+    while todo:
+        jx = todo.pop()
+        for e in jx.eqns:
+            subs = [q for v in e.params.values() for q in (v if isinstance(v, (list, tuple)) else [v])
+                    if hasattr(q, "eqns") or hasattr(q, "jaxpr")]
+            subs = [q.jaxpr if hasattr(q, "jaxpr") else q for q in subs]
+            if e.primitive.name == "cond" and any("while[" in str(b) for b in subs):
+                found += 1
+            todo.extend(subs)
+    return found
+
+
+def test_batched_relabel_stays_a_branch_and_equals_the_single_run(pair):
+    """Under the sweep's vmap the relabel's `lax.cond` must stay a cond (a batched predicate
+    turns it into a select that relabels the whole buffer every iteration, for every run),
+    and run 0 of a 2-run program is the single run with the same key (to fp32 rounding: a
+    batched matmul may sum in another order, and 50 Adam steps carry it)."""
+    _, tr, s1, _ = pair[1]
+    bt = make_batched(tr, 2)
+    states = bt.prefill(bt.init(jax.numpy.stack([jax.random.PRNGKey(3), jax.random.PRNGKey(4)])))
+    assert _relabel_conds(jax.make_jaxpr(tr.train_chunk)(jax.tree.map(lambda x: x[0], states))) == 1
+    assert _relabel_conds(jax.make_jaxpr(bt.train_chunk)(states)) == 1, "the relabel cond became a select"
+    states, _ = jax.device_get(bt.train_chunk(states))
+    for a, b in zip(jax.tree_util.tree_leaves(s1), jax.tree_util.tree_leaves(jax.tree.map(lambda x: x[0], states))):
+        np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-4)
