@@ -1,6 +1,14 @@
-"""A device-resident FIFO replay buffer as pure functions over a pytree."""
+"""A device-resident FIFO replay buffer as pure functions over a pytree.
+
+Layout: every insert writes one row per environment (`num_envs` rows, env e at offset e),
+so the stream of rows is time-ordered per environment and the transition an environment
+took one step before the one in slot p sits `num_envs` slots earlier (mod capacity), as
+long as that row has not been overwritten. `sample_k_step` relies on it.
+"""
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -41,3 +49,42 @@ def sample(buf: BufferState, key: jax.Array, batch_size: int) -> Transition:
     """Uniform sample (with replacement) from the filled part of the buffer."""
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
     return jax.tree_util.tree_map(lambda d: d[idx], buf.data)
+
+
+class KStepPairs(NamedTuple):
+    """Positives of the k-step transition discriminator D^(k) (docs/MULTISTEP.md)."""
+
+    obs: jax.Array        # [B, obs] s_t: the obs of the chain's first transition
+    next_obs: jax.Array   # [B, obs] s_{t+i}: the true next obs of its last transition
+    steps: jax.Array      # [B] int32 i, 1 <= i <= k: transitions between the two
+    start: jax.Array      # [B] int32 slot of the chain's first transition
+    end: jax.Array        # [B] int32 slot of its last transition
+
+
+def sample_k_step(buf: BufferState, key: jax.Array, batch_size: int, k: int,
+                  num_envs: int) -> KStepPairs:
+    """Pairs (s_t, s_{t+i}), 1 <= i <= k, of one episode of one environment.
+
+    The last transition is uniform over the filled part (the indices `sample` draws from
+    the same key) and i is uniform in 1..k. The chain walks back `num_envs` slots a step
+    (the same environment, see the module doc) and is cut short, i <- m, at the first
+    earlier transition m that ended an episode (terminated or truncated: the row after it
+    starts from a reset) or is not in the buffer (older than the oldest row, or
+    overwritten). A pair therefore never spans an auto-reset, two environments or the
+    buffer's wrap-around; near those it is shorter, never dropped."""
+    k_end, k_i = jax.random.split(key)
+    cap = buf.capacity
+    end = jax.random.randint(k_end, (batch_size,), 0, jnp.maximum(buf.size, 1))
+    steps = jnp.ones((batch_size,), jnp.int32)
+    if k > 1:
+        want = jax.random.randint(k_i, (batch_size,), 1, k + 1)
+        age = (buf.insert_pos - 1 - end) % cap                         # 0: the newest row
+        m = jnp.arange(1, k, dtype=jnp.int32) * num_envs               # [k-1] slots back
+        prev = (end[:, None] - m[None, :]) % cap                       # [B, k-1]
+        ended = buf.data.terminated[prev] | buf.data.truncated[prev]
+        ok = (age[:, None] + m[None, :] < buf.size) & ~ended
+        reach = 1 + jnp.sum(jnp.cumprod(ok.astype(jnp.int32), axis=1), axis=1)  # longest chain
+        steps = jnp.minimum(want, reach).astype(jnp.int32)
+    start = (end - (steps - 1) * num_envs) % cap
+    return KStepPairs(obs=buf.data.obs[start], next_obs=buf.data.next_obs[end], steps=steps,
+                      start=start.astype(jnp.int32), end=end.astype(jnp.int32))

@@ -93,6 +93,13 @@ class Config:
         0, "0: every sampled batch is relabelled from D_hat (the reference). K > 0: amortised: "
         "R_TDIL is stored at insert time and the whole buffer and demo are relabelled from D_hat "
         "every K iterations; batches read the stored values", static=True)
+    multistep_ks: tuple[int, ...] = _f(
+        (), "multi-step expert proximity (docs/MULTISTEP.md): the k set of the k-step "
+        "discriminators D^(k), e.g. 1,2,4 (strictly increasing, starting with 1); one network "
+        "with a logit head per k. Empty: one-step TDIL", static=True)
+    multistep_weights: tuple[float, ...] = _f(
+        (), "weights w_k of R_tot = sum_k w_k R^(k), one per k; empty: 1/(k |K|) (keeps "
+        "R_TDIL's scale on the expert path). Dynamic: sweep with --sweep multistep_weights=1/0/0,...")
     # --- PWIL baseline (Dadashi et al. 2021) -----------------------------------------------
     pwil_scale: float = _f(5.0, "PWIL reward r = scale * exp(-sharpness * T * cost / sqrt(dim))")
     pwil_sharpness: float = _f(5.0, "PWIL reward sharpness (beta in the PWIL paper)")
@@ -128,6 +135,10 @@ class Config:
         if self.beta >= 0:
             return self.beta
         return 0.9 if self.variant == "tdil+irl" else 0.0
+
+    @property
+    def effective_multistep_weights(self) -> tuple[float, ...]:
+        return self.multistep_weights or default_multistep_weights(self.multistep_ks)
 
     @property
     def effective_bc_weight(self) -> float:
@@ -186,6 +197,7 @@ def _validate(c: Config) -> None:
     need(c.actor_filter > 0, "actor_filter", "must be > 0")
     need(c.reward_path in ("faithful", "split", "split_bf16"), "reward_path",
          "known: faithful, split, split_bf16")
+    _validate_multistep(c, need)
     for name in ("hidden_sizes", "disc_hidden_sizes"):
         v = getattr(c, name)
         need(isinstance(v, tuple) and len(v) >= 1 and all(isinstance(h, int) and h > 0 for h in v),
@@ -193,6 +205,37 @@ def _validate(c: Config) -> None:
     from tdil_jax.envs import KNOWN_ENVS  # local import: envs imports nothing from here
 
     need(c.env in KNOWN_ENVS, "env", f"unknown environment; known: {', '.join(KNOWN_ENVS)}")
+
+
+def default_multistep_weights(ks) -> tuple[float, ...]:
+    """w_k = 1 / (k |K|): R^(k) on the expert path is about k (the next k expert states are
+    reachable within k), so each weighted term is about 1/|K| there and R_tot keeps R_TDIL's
+    scale; off the path the terms fall off with the steps to it (docs/MULTISTEP.md)."""
+    return tuple(1.0 / (k * len(ks)) for k in ks)
+
+
+def _validate_multistep(c: Config, need) -> None:
+    ks, ws = c.multistep_ks, c.multistep_weights
+    need(isinstance(ks, tuple) and all(isinstance(k, int) and not isinstance(k, bool) for k in ks),
+         "multistep_ks", "must be a tuple of integers, e.g. 1,2,4")
+    need(isinstance(ws, tuple) and all(isinstance(w, (int, float)) and not isinstance(w, bool) for w in ws),
+         "multistep_weights", "must be a tuple of numbers, e.g. 0.5,0.25,0.25")
+    if not ks:
+        need(not ws, "multistep_weights", "needs multistep_ks (set e.g. --set multistep_ks=1,2,4)")
+        return
+    need(ks[0] == 1, "multistep_ks", "must start with 1 (the one-step discriminator), e.g. 1,2,4")
+    need(all(a < b for a, b in zip(ks, ks[1:])), "multistep_ks", "must be strictly increasing, e.g. 1,2,4")
+    need(ks[-1] <= c.episode_length, "multistep_ks",
+         f"k = {ks[-1]} exceeds episode_length ({c.episode_length}): no pair spans more than an episode")
+    need(ks[-1] * c.num_envs <= c.buffer_size, "multistep_ks",
+         f"a {ks[-1]}-step chain of {c.num_envs} envs needs {ks[-1] * c.num_envs} buffer slots; raise "
+         f"buffer_size ({c.buffer_size}) or lower the largest k")
+    need(c.algo == "tdil", "multistep_ks", f"multi-step proximity is part of TDIL: use --algo tdil (not {c.algo})")
+    if ws:
+        need(len(ws) == len(ks), "multistep_weights", f"needs one weight per k ({len(ks)} for {ks})")
+        need(all(math.isfinite(w) for w in ws), "multistep_weights", "must be finite numbers")
+        need(all(w >= 0 for w in ws), "multistep_weights", "each weight must be >= 0")
+        need(any(w > 0 for w in ws), "multistep_weights", "at least one weight must be > 0")
 
 
 # Per-environment presets (fields that differ from the dataclass defaults).
@@ -261,12 +304,15 @@ def coerce(name: str, value: Any) -> Any:
             if not isinstance(value, str):
                 raise TypeError
             return value
-        # tuple[int, ...]
+        # tuple[int, ...] or tuple[float, ...]
+        elem = (typing.get_args(t) or (int,))[0]
         if isinstance(value, str):
             value = [v for v in value.replace(",", " ").split()]
-        if not isinstance(value, (list, tuple)):
+        if not isinstance(value, (list, tuple)) or any(isinstance(v, bool) for v in value):
             raise TypeError
-        return tuple(int(v) for v in value)
+        if elem is int and any(isinstance(v, float) and not v.is_integer() for v in value):
+            raise TypeError
+        return tuple(elem(v) for v in value)
     except (TypeError, ValueError, OverflowError):
         tname = getattr(t, "__name__", str(t))
         raise ConfigError(f"config field '{name}': {value!r} is not a valid {tname}") from None

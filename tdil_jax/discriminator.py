@@ -55,6 +55,23 @@ def td_loss(logit_fn, params, obs, next_obs, alpha, hard_negatives: bool = True)
     return loss, metrics
 
 
+def multistep_td_loss(logit_fn, params, pairs, ks, alpha, hard_negatives: bool = True):
+    """Sum over heads of `td_loss`: head h of `logit_fn(params, x, y) -> [B, K]` is D^(k)
+    for k = ks[h], trained on its own positives pairs[h] = (s_t, s_{t+i}), i <= k, with
+    the same easy (rolled) and hard (reversed) negatives (docs/MULTISTEP.md).
+
+    Metrics keep td_loss's names for k = 1 and get a `td/k{k}/` prefix for k > 1."""
+    total, metrics = None, {}
+    for h, (k, (x, y)) in enumerate(zip(ks, pairs)):
+        loss, m = td_loss(lambda p, a, b, h=h: logit_fn(p, a, b)[..., h], params, x, y, alpha,
+                          hard_negatives)
+        metrics.update(m if k == 1 else {f"td/k{k}/" + n[len("td/"):]: v for n, v in m.items()})
+        total = loss if total is None else total + loss
+    if len(ks) > 1:
+        metrics["td/loss_all_k"] = total
+    return total, metrics
+
+
 def gail_loss(logit_fn, params, expert_obs, expert_action, agent_obs, agent_action):
     """BCE of D_gail(s, a): expert pairs labelled 1, agent pairs 0 (no gradient penalty)."""
     le = logit_fn(params, expert_obs, expert_action)

@@ -82,7 +82,7 @@ def _main(args) -> int:
         _, demo = demos.load_for(cfg)
         tdil = TDIL(cfg, b.obs_size, b.action_size)
         score_fn = tdil.score
-        score_params = (params["disc"], jnp.asarray(demo.next_obs))
+        score_params = (params["disc"], jnp.asarray(demo.next_obs), tdil.weights(tdil.hparams()))
         expert_score = float(tdil.score(score_params, score_params[1]).sum())
     evaluate = jax.jit(make_evaluator(env, args.episodes, cfg.episode_length, sac.act_deterministic,
                                       score_fn=score_fn))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Optional, Sequence
 
 import flax.linen as nn
 import jax
@@ -54,13 +54,17 @@ class PairDiscriminator(nn.Module):
     """Logit of a discriminator on the concatenation of two inputs: D(x, y) = sigmoid(logit).
 
     The transition discriminator uses (s_i, s_j); the GAIL discriminator uses (s, a).
+    With `num_heads` K the output layer has K logits ([..., K]) over one shared trunk: the
+    multi-step discriminators D^(k), one head per k (docs/MULTISTEP.md).
     """
 
     hidden_sizes: Sequence[int]
+    num_heads: Optional[int] = None
 
     @nn.compact
     def __call__(self, x, y):
-        return MLP(self.hidden_sizes, 1)(jnp.concatenate([x, y], axis=-1))[..., 0]
+        out = MLP(self.hidden_sizes, self.num_heads or 1)(jnp.concatenate([x, y], axis=-1))
+        return out if self.num_heads else out[..., 0]
 
 
 def sample_action(mean, log_std, key):

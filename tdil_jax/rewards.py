@@ -11,6 +11,11 @@ Reward paths for R_TDIL (the config field `reward_path`):
               same function up to fp32 rounding.
   split_bf16  split, with the hidden layers' matmuls in bf16 (fp32 accumulation and
               sigmoid); close to the faithful path within bf16 rounding.
+
+Multi-step proximity (paper appendix A5, docs/MULTISTEP.md): with a K-head D̂ (one logit
+per k) R^(k)(s') = sum_j D_hat^(k)(s', s^e_j) and R_tot = sum_k w_k R^(k). Every path
+computes the K heads from one pass of the shared hidden layers, so R_tot costs one R_TDIL
+plus a K-wide output layer.
 """
 
 from __future__ import annotations
@@ -34,8 +39,9 @@ def pair_probs_faithful(logit_fn, params, x, ys):
     return jax.vmap(row)(x)
 
 
-def pair_probs_split(params, x, ys, compute_dtype=jnp.float32):
-    """Same as `pair_probs_faithful` via the first-layer split; hidden layers in compute_dtype."""
+def _split_hidden(params, x, ys, compute_dtype):
+    """The last hidden activations [B, N, H] of every (x_b, y_j) pair via the first-layer
+    split, and the output layer."""
     layers = _dense_layers(params)
     d = x.shape[-1]
     w0, b0 = layers[0]["kernel"], layers[0]["bias"]
@@ -45,13 +51,30 @@ def pair_probs_split(params, x, ys, compute_dtype=jnp.float32):
     for layer in layers[1:-1]:
         h = jnp.dot(h, layer["kernel"].astype(compute_dtype), preferred_element_type=jnp.float32)
         h = jax.nn.relu(h + layer["bias"]).astype(compute_dtype)
-    last = layers[-1]
+    return h, layers[-1]
+
+
+def pair_probs_split(params, x, ys, compute_dtype=jnp.float32):
+    """Same as `pair_probs_faithful` via the first-layer split; hidden layers in compute_dtype."""
+    h, last = _split_hidden(params, x, ys, compute_dtype)
     logit = jnp.dot(h, last["kernel"].astype(compute_dtype), preferred_element_type=jnp.float32)
     return jax.nn.sigmoid(logit[..., 0] + last["bias"][0])
 
 
-def tdil_reward(logit_fn, params, next_obs, expert_next_obs, path: str = "faithful"):
-    """R_TDIL for a batch of next states [B, d] against expert next states [N, d] -> [B]."""
+def tdil_reward(logit_fn, params, next_obs, expert_next_obs, path: str = "faithful", weights=None):
+    """R_TDIL for a batch of next states [B, d] against expert next states [N, d] -> [B].
+
+    With `weights` [K] (a K-head D, docs/MULTISTEP.md) the multi-step
+    R_tot(s') = sum_j sum_k w_k D_hat^(k)(s', s^e_j) instead: the weights are applied to the
+    pair probabilities before the one sum over j, so a one-head D with w = (1,) runs the
+    ops of R_TDIL and gives its bits (tested; weighting the per-k sums after the reduction
+    changes how the compiler fuses it, and so the rounding)."""
+    if weights is not None:
+        probs = head_probs(logit_fn, params, next_obs, expert_next_obs, path)
+        total = probs[0] * weights[0]
+        for k in range(1, len(probs)):
+            total = total + probs[k] * weights[k]
+        return jnp.sum(total, axis=-1)
     if path == "faithful":
         probs = pair_probs_faithful(logit_fn, params, next_obs, expert_next_obs)
     elif path == "split":
@@ -61,6 +84,25 @@ def tdil_reward(logit_fn, params, next_obs, expert_next_obs, path: str = "faithf
     else:
         raise ValueError(f"unknown reward path {path!r}; known: {', '.join(REWARD_PATHS)}")
     return jnp.sum(probs, axis=-1)
+
+
+def head_probs(logit_fn, params, x, ys, path: str = "faithful") -> list:
+    """[D^(k)(x_b, y_j)] for every head of a multi-head D: K arrays [B, N]. The hidden layers
+    run once for all heads (on `path`); each head's output takes the one-head ops."""
+    if path == "faithful":
+        logits = jax.vmap(lambda xb: logit_fn(params, jnp.broadcast_to(xb, ys.shape), ys))(x)  # [B, N, K]
+        return [jax.nn.sigmoid(logits[..., k]) for k in range(logits.shape[-1])]
+    if path not in ("split", "split_bf16"):
+        raise ValueError(f"unknown reward path {path!r}; known: {', '.join(REWARD_PATHS)}")
+    h, last = _split_hidden(params, x, ys, jnp.bfloat16 if path == "split_bf16" else jnp.float32)
+    logits = jnp.dot(h, last["kernel"].astype(h.dtype), preferred_element_type=jnp.float32)  # [B, N, K]
+    return [jax.nn.sigmoid(logits[..., k] + last["bias"][k]) for k in range(logits.shape[-1])]
+
+
+def head_rewards(logit_fn, params, next_obs, expert_next_obs, path: str = "faithful"):
+    """R^(k)(s') = sum_j D_hat^(k)(s', s^e_j) for every head: [B, K] (maps and logs)."""
+    probs = head_probs(logit_fn, params, next_obs, expert_next_obs, path)
+    return jnp.stack([jnp.sum(p, axis=-1) for p in probs], axis=-1)
 
 
 def gail_reward(logit_fn, params, obs, action):

@@ -7,8 +7,9 @@
     states, metrics = bt.train_chunk(states)                 # metrics [R]
 
 Only dynamic settings can be swept: those in `state.hparams` (gamma, tau, disc_tau,
-alpha_pos, beta, bc_weight, actor_filter; pwil_scale, pwil_sharpness for PWIL) and the learning rates, which sit in the optax
-`inject_hyperparams` states. Static fields (shapes, loop lengths, switches) change the
+alpha_pos, beta, bc_weight, actor_filter; pwil_scale, pwil_sharpness for PWIL; the tuple
+multistep_weights, one value written w1/w2/..., e.g. --sweep multistep_weights=1/0/0,0.5/0.3/0.2)
+and the learning rates, which sit in the optax `inject_hyperparams` states. Static fields (shapes, loop lengths, switches) change the
 compiled program: run them as separate programs (launch/static_sweep.sh).
 
 `run_sweep` is the host loop of the `--seeds/--sweep` command line: modelled on loop.run
@@ -36,7 +37,10 @@ from tdil_jax.trainer import iterations_done
 # config field -> key in state.hparams
 HPARAM_FIELDS = {"gamma": "gamma", "tau": "tau", "disc_tau": "disc_tau", "alpha_pos": "alpha_pos",
                  "beta": "beta", "bc_weight": "bc_weight", "actor_filter": "actor_filter",
-                 "pwil_scale": "pwil_scale", "pwil_sharpness": "pwil_sharpness"}
+                 "pwil_scale": "pwil_scale", "pwil_sharpness": "pwil_sharpness",
+                 "multistep_weights": "multistep_weights"}
+# sweepable fields whose value is a tuple of numbers (one sweep value: "a/b/c")
+TUPLE_FIELDS = ("multistep_weights",)
 # config field -> (attribute path of an inject_hyperparams optimiser state)
 LR_FIELDS = {"actor_lr": ("sac", "actor_opt_state"), "critic_lr": ("sac", "critic_opt_state"),
              "alpha_lr": ("sac", "alpha_opt_state"), "disc_lr": ("extra", "disc_opt_state"),
@@ -45,7 +49,8 @@ SWEEPABLE = tuple(HPARAM_FIELDS) + tuple(LR_FIELDS)
 _SAC = ("gamma", "tau", "actor_lr", "critic_lr", "alpha_lr")
 # which sweepable fields each algorithm actually uses
 SWEEPABLE_BY_ALGO = {
-    "tdil": _SAC + ("disc_tau", "alpha_pos", "beta", "bc_weight", "actor_filter", "disc_lr", "gail_lr"),
+    "tdil": _SAC + ("disc_tau", "alpha_pos", "beta", "bc_weight", "actor_filter", "disc_lr", "gail_lr",
+                    "multistep_weights"),
     "bc": ("actor_lr",),
     "gail": _SAC + ("gail_lr",),
     "pwil": _SAC + ("pwil_scale", "pwil_sharpness"),
@@ -137,21 +142,39 @@ def check_sweepable(field: str) -> None:
         _refuse(field, f"it is baked into the compiled program; sweepable fields: {', '.join(SWEEPABLE)}")
 
 
-def parse_sweep(spec: str) -> tuple[str, list[float]]:
-    """'beta=0,0.1,0.5' -> ('beta', [0.0, 0.1, 0.5]); refuses static or unknown fields."""
+def format_value(v, sep: str = "/") -> str:
+    """A sweep value as text: 0.1 -> '0.1', (1, 0.5) -> '1/0.5' (`sep` between components)."""
+    if isinstance(v, (tuple, list)):
+        return sep.join(f"{x:g}" for x in v)
+    return f"{v:g}"
+
+
+def _value_columns(field: str, v) -> dict:
+    """The metrics columns of a run's sweep value (one per component of a tuple value)."""
+    if isinstance(v, (tuple, list)):
+        return {f"sweep/{field}/{j}": float(x) for j, x in enumerate(v)}
+    return {f"sweep/{field}": float(v)}
+
+
+def parse_sweep(spec: str) -> tuple[str, list]:
+    """'beta=0,0.1,0.5' -> ('beta', [0.0, 0.1, 0.5]); a tuple field's values are written
+    a/b/c: 'multistep_weights=1/0/0,0.5/0.5/0' -> [(1, 0, 0), (0.5, 0.5, 0)]. Refuses
+    static or unknown fields."""
     if not isinstance(spec, str) or "=" not in spec:
         raise ConfigError(f"--sweep {spec!r}: expected FIELD=V1,V2,..., e.g. --sweep beta=0,0.1,0.5")
     field, vals = (s.strip() for s in spec.split("=", 1))
     check_sweepable(field)
     try:
-        values = [float(v) for v in vals.replace(" ", "").split(",") if v != ""]
+        values = [tuple(float(x) for x in v.split("/")) if field in TUPLE_FIELDS else float(v)
+                  for v in vals.replace(" ", "").split(",") if v != ""]
     except ValueError:
-        raise ConfigError(f"--sweep {spec!r}: values must be numbers separated by commas") from None
+        how = " (each value a/b/... with one number per k)" if field in TUPLE_FIELDS else ""
+        raise ConfigError(f"--sweep {spec!r}: values must be numbers separated by commas{how}") from None
     if not values:
         raise ConfigError(f"--sweep {spec!r}: give at least one value, e.g. {field}=0.1,0.5")
     if len(set(values)) != len(values):
         raise ConfigError(f"--sweep {spec!r}: values repeat")
-    if not all(math.isfinite(v) for v in values):
+    if not all(math.isfinite(x) for v in values for x in (v if isinstance(v, tuple) else (v,))):
         raise ConfigError(f"--sweep {spec!r}: values must be finite")
     return field, values
 
@@ -165,7 +188,8 @@ def sweep_config(cfg: Config, field: str, values: Sequence[float]) -> Config:
         raise ConfigError(f"cannot sweep '{field}' with --algo {cfg.algo} (it does not use that setting); "
                           f"the ones it uses: {', '.join(used)}")
     for v in values:
-        dataclasses.replace(cfg, **{field: float(v)})  # validates the value (ConfigError)
+        # validates the value (ConfigError)
+        dataclasses.replace(cfg, **{field: tuple(v) if field in TUPLE_FIELDS else float(v)})
     if field == "gail_lr" and cfg.algo == "tdil" and cfg.effective_beta <= 0:
         raise ConfigError("cannot sweep 'gail_lr' with beta = 0: there is no GAIL discriminator; "
                           "set --beta > 0 or --variant tdil+irl")
@@ -177,7 +201,8 @@ def sweep_config(cfg: Config, field: str, values: Sequence[float]) -> Config:
 def apply_sweep(states, field: str, values_per_run):
     """Sets `field` per run: `values_per_run` has one value per run (leading axis of states)."""
     check_sweepable(field)
-    vals = np.asarray(values_per_run, np.float32).reshape(-1)
+    vals = np.asarray(values_per_run, np.float32)
+    vals = vals.reshape(vals.shape[0], -1) if field in TUPLE_FIELDS else vals.reshape(-1)
     R = jax.tree_util.tree_leaves(states)[0].shape[0]
     if vals.shape[0] != R:
         raise ValueError(f"apply_sweep: {vals.shape[0]} values for {R} runs")
@@ -187,6 +212,9 @@ def apply_sweep(states, field: str, values_per_run):
             raise ConfigError(f"cannot sweep '{field}': this trainer has no such setting "
                               f"(it has {', '.join(sorted(states.hparams))})")
         old = states.hparams[key]
+        if vals.shape != old.shape:
+            raise ConfigError(f"cannot sweep '{field}': values of shape {vals.shape[1:]} for a setting "
+                              f"of shape {old.shape[1:]} (one weight per k of multistep_ks)")
         new = jnp.asarray(vals, old.dtype)
         if hasattr(old, "sharding"):
             new = jax.device_put(new, old.sharding)
@@ -293,7 +321,7 @@ def format_table(table: list[dict], field: Optional[str]) -> str:
     head = f"{field or 'runs':>12}  {'seeds':>5}  {'final':>15}  {'oracle':>15}  {'blind':>15}"
     lines = [head, "-" * len(head)]
     for e in table:
-        v = "-" if e["value"] is None else f"{e['value']:g}"
+        v = "-" if e["value"] is None else format_value(e["value"])
         lines.append(f"{v:>12}  {len(e['runs']):>5}  {f(e['final_normalized']):>15}  "
                      f"{f(e['oracle_normalized']):>15}  {f(e['blind_normalized']):>15}")
     return "\n".join(lines)
@@ -368,7 +396,6 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
     total = cfg.warmup_iterations * cfg.num_envs + cfg.num_chunks * cfg.chunk_env_steps
     evals_every = cfg.eval_every // cfg.chunk_env_steps
     last_ckpt = int(states.env_steps[0])
-    sweep_col = None if field is None else f"sweep/{field}"
     compile_s, nonfinite = 0.0, set()
     rows: list[dict] = []
     with Progress(total, quiet=quiet) as bar:
@@ -390,8 +417,8 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
             for i in range(R):
                 row = {"env_steps": steps, "grad_steps": grad_steps, "time_s": now,
                        **{k: float(v[i]) for k, v in metrics.items()}}
-                if sweep_col is not None:
-                    row[sweep_col] = float(values[i // seeds])
+                if field is not None:
+                    row.update(_value_columns(field, values[i // seeds]))
                 bad = [k for k in metrics if k != "train/return" and not np.isfinite(row[k])]
                 if bad and i not in nonfinite:
                     nonfinite.add(i)
@@ -432,10 +459,11 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
                     reference={"eval/normalized_return": 1.0})
         if field is not None and len(values) > 1:  # one figure per value: its seeds and their mean
             for v in values:
-                mine = [r for r in ev_rows if r[sweep_col] == float(v)]
-                plot_curves(mine, out / f"learning_curve_{field}={v:g}.png", x="env_steps",
+                ids = {run["run"] for run in runs if run["value"] == v}
+                mine = [r for r in ev_rows if r["seed"] in ids]
+                plot_curves(mine, out / f"learning_curve_{field}={format_value(v, '_')}.png", x="env_steps",
                             ys=("eval/normalized_return", "eval/relative_reward"),
-                            title=f"{cfg.env}: {field}={v:g}, {seeds} seeds",
+                            title=f"{cfg.env}: {field}={format_value(v)}, {seeds} seeds",
                             reference={"eval/normalized_return": 1.0})
     text = format_table(table, field)
     results["table_text"] = text

@@ -7,6 +7,9 @@ One iteration: step `num_envs` environments and insert; then G times:
   4. actor + alpha step on agent states whose reward < filter x mean expert reward
   5. critic step on the agent batch; 6. critic step on the expert batch (expert actions)
   7. BC step on expert (s, a) (tdil+bc); 8. critic target update.
+With `multistep_ks` (docs/MULTISTEP.md) D has one logit head per k: step 1 trains every
+head (k = 1 on the one-step batch, k > 1 on k-step pairs from the buffer) and step 3's
+R_TDIL becomes R_tot = sum_k w_k R^(k), the weights read from `hparams`.
 """
 
 from __future__ import annotations
@@ -43,7 +46,9 @@ class TDIL:
 
     def __init__(self, cfg, obs_size: int, action_size: int):
         self.cfg = cfg
-        self.td = PairDiscriminator(tuple(cfg.disc_hidden_sizes))
+        self.ks = tuple(cfg.multistep_ks)        # () : one-step TDIL
+        self.k_steps = tuple(k for k in self.ks if k > 1)   # heads trained on k-step pairs
+        self.td = PairDiscriminator(tuple(cfg.disc_hidden_sizes), num_heads=len(self.ks) or None)
         self.gail = PairDiscriminator(tuple(cfg.disc_hidden_sizes))
         self.td_opt = adam(cfg.disc_lr)
         self.gail_opt = adam(cfg.gail_lr)
@@ -61,7 +66,9 @@ class TDIL:
         c = self.cfg
         return {"disc_tau": jnp.float32(c.disc_tau), "alpha_pos": jnp.float32(c.alpha_pos),
                 "beta": jnp.float32(c.effective_beta), "bc_weight": jnp.float32(c.effective_bc_weight),
-                "actor_filter": jnp.float32(c.actor_filter)}
+                "actor_filter": jnp.float32(c.actor_filter),
+                **({"multistep_weights": jnp.asarray(c.effective_multistep_weights, jnp.float32)}
+                   if self.ks else {})}
 
     def init(self, key, expert: ExpertData) -> TDILState:
         k_td, k_gail = jax.random.split(key)
@@ -75,22 +82,40 @@ class TDIL:
                          expert=expert,
                          expert_reward=jnp.zeros((expert.obs.shape[0],)) if amortised else None)
 
-    def tdil_reward(self, t: TDILState, next_obs):
-        """R_TDIL(s') from D_hat against every expert next state (Eq. 7)."""
+    def weights(self, hp):
+        """w_k of R_tot (multi-step) from the run's hparams; None for one-step TDIL."""
+        if not self.ks:
+            return None
+        if hp is None:
+            raise ValueError("multi-step R_tot needs the run's hparams (multistep_weights)")
+        return hp["multistep_weights"]
+
+    def tdil_reward(self, t: TDILState, next_obs, hp=None):
+        """R_TDIL(s') from D_hat against every expert next state (Eq. 7); with multistep_ks
+        R_tot = sum_k w_k R^(k) (appendix A5)."""
         return rewards_lib.tdil_reward(self.logit, t.disc_target_params, next_obs, t.expert.next_obs,
-                                       self.cfg.reward_path)
+                                       self.cfg.reward_path, self.weights(hp))
 
     def reward(self, t: TDILState, batch: Transition, hp, r_tdil=None):
         """R_agg of a batch: R_TDIL from D_hat (or the stored `r_tdil`), mixed with D_gail's
         R_IRL when beta > 0."""
-        r = self.tdil_reward(t, batch.next_obs) if r_tdil is None else r_tdil
+        r = self.tdil_reward(t, batch.next_obs, hp) if r_tdil is None else r_tdil
         if self.use_gail:
             r_irl = rewards_lib.gail_reward(self.gail_logit, t.gail_params, batch.obs, batch.action)
             r = rewards_lib.aggregate(r_irl, r, hp["beta"])
         return r
 
-    def disc_step(self, t: TDILState, agent: Transition, hp):
+    def k_step_pairs(self, buf, key, batch_size: int):
+        """Positives (s_t, s_{t+i}), i <= k, for every head k > 1 (`buffer.sample_k_step`)."""
+        keys = jax.random.split(key, len(self.k_steps))
+        return [tuple(buffer_lib.sample_k_step(buf, kk, batch_size, k, self.cfg.num_envs)[:2])
+                for kk, k in zip(keys, self.k_steps)]
+
+    def disc_step(self, t: TDILState, agent: Transition, hp, k_step_pairs=()):
         def loss(p):
+            if self.ks:
+                return disc_lib.multistep_td_loss(self.logit, p, [(agent.obs, agent.next_obs), *k_step_pairs],
+                                                  self.ks, hp["alpha_pos"], self.cfg.hard_negatives)
             return disc_lib.td_loss(self.logit, p, agent.obs, agent.next_obs, hp["alpha_pos"],
                                     self.cfg.hard_negatives)
         params, opt, _, m = grad_step(loss, t.disc_params, t.disc_opt_state, self.td_opt)
@@ -104,7 +129,7 @@ class TDIL:
         params, opt, _, m = grad_step(loss, t.gail_params, t.gail_opt_state, self.gail_opt)
         return t.replace(gail_params=params, gail_opt_state=opt), m
 
-    def relabel(self, t: TDILState, buf, block: int = 4096):
+    def relabel(self, t: TDILState, buf, hp=None, block: int = 4096):
         """Amortised relabelling: every filled buffer slot's and every demo transition's R_TDIL
         from the current D_hat. The buffer goes in blocks of `block` rows, only as many blocks
         as are filled (a while loop), so an early, mostly empty buffer costs little."""
@@ -117,16 +142,20 @@ class TDIL:
 
         def body(i, r):
             xb = jax.lax.dynamic_slice_in_dim(padded, i * bs, bs)
-            return jax.lax.dynamic_update_slice_in_dim(r, self.tdil_reward(t, xb), i * bs, 0)
+            return jax.lax.dynamic_update_slice_in_dim(r, self.tdil_reward(t, xb, hp), i * bs, 0)
 
         rewards = jax.lax.fori_loop(0, (buf.size + bs - 1) // bs, body, rewards)[:cap]
         rewards = jnp.where(jnp.arange(cap) < buf.size, rewards, 0.0)
         buf = buf.replace(data=buf.data.replace(reward=rewards))
-        return t.replace(expert_reward=self.tdil_reward(t, t.expert.next_obs)), buf
+        return t.replace(expert_reward=self.tdil_reward(t, t.expert.next_obs, hp)), buf
 
-    def score(self, params_and_expert, next_obs):
-        """Sum_j D(s', s^e_j) per row: the blind-selection score of SPEC §8."""
-        params, expert_next = params_and_expert
+    def score(self, score_params, next_obs):
+        """Sum_j D(s', s^e_j) per row: the blind-selection score of SPEC §8 (multi-step:
+        sum_k w_k sum_j D^(k)(s', s^e_j), the R_tot of D). `score_params` = (D's params,
+        expert next states, w_k or None)."""
+        params, expert_next, weights = score_params
+        if weights is not None:
+            return rewards_lib.tdil_reward(None, params, next_obs, expert_next, "split", weights)
         return jnp.sum(rewards_lib.pair_probs_split(params, next_obs, expert_next), axis=-1)
 
 
@@ -140,18 +169,21 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
 
     def at_insert(t: TDILState, tr: Transition, hp):
         """Amortised path: a new transition's stored reward is R_TDIL from the current D_hat."""
-        return t, tr.replace(reward=tdil.tdil_reward(t, tr.next_obs))
+        return t, tr.replace(reward=tdil.tdil_reward(t, tr.next_obs, hp))
 
     def every_iteration(t: TDILState, buf, hp, iteration):
         """Amortised path: relabel the buffer and the demo every `relabel_every` iterations."""
-        return jax.lax.cond(iteration % cfg.relabel_every == 0, lambda a: tdil.relabel(*a),
+        return jax.lax.cond(iteration % cfg.relabel_every == 0, lambda a: tdil.relabel(*a, hp),
                             lambda a: a, (t, buf))
 
     def one_update(carry, k):
         sac_state, t, buf, hp = carry
+        if tdil.k_steps:  # multi-step: the k > 1 heads' pairs get a key of their own
+            k, k_multistep = jax.random.split(k)
         k_dbatch, k_gbatch, k_abatch, k_ebatch, k_actor, k_critic, k_critic_e = jax.random.split(k, 7)
         # 1. transition discriminator + target
-        t, m_td = tdil.disc_step(t, buffer_lib.sample(buf, k_dbatch, B), hp)
+        k_pairs = tdil.k_step_pairs(buf, k_multistep, B) if tdil.k_steps else ()
+        t, m_td = tdil.disc_step(t, buffer_lib.sample(buf, k_dbatch, B), hp, k_pairs)
         m = dict(m_td)
         # 2. GAIL discriminator
         if tdil.use_gail:  # its own key per draw; split from k_gbatch so the other keys stay put
@@ -192,8 +224,9 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
 
     def evaluate(state: TrainState, key):
         t = state.extra
-        out = evaluator(state.sac.actor_params, key, (t.disc_params, t.expert.next_obs))
-        out["expert_score"] = jnp.sum(tdil.score((t.disc_params, t.expert.next_obs), t.expert.next_obs))
+        score_params = (t.disc_params, t.expert.next_obs, tdil.weights(state.hparams))
+        out = evaluator(state.sac.actor_params, key, score_params)
+        out["expert_score"] = jnp.sum(tdil.score(score_params, t.expert.next_obs))
         return out
 
     return build_trainer(cfg, env, benv, sac, one_update, init_extra=lambda k: tdil.init(k, expert0),
