@@ -81,3 +81,19 @@ def paper_alpha(point_demo_path, tmp_path_factory):
     assert paper.run(["alpha"], ["point"], out_root=out, train=main, log=lambda *a: None,
                      extra=paper_extra(point_demo_path), **PAPER_TINY) == 0
     return out / "alpha"
+
+
+@pytest.fixture(scope="session")
+def point_demo(point_demo_path):
+    """The tiny point demo, loaded (one episode)."""
+    from tdil_jax import demos
+
+    return demos.load(point_demo_path, 1, obs_size=2, action_size=2)
+
+
+@pytest.fixture(scope="session")
+def tiny_tdil_trainer(point_demo):
+    """One-step TDIL at the tiny sizes, compiled once for every module that uses it."""
+    from tdil_jax.tdil import make_tdil_trainer
+
+    return make_tdil_trainer(tiny_tdil(), point_demo)

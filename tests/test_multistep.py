@@ -131,3 +131,127 @@ def test_set_flags_parse_the_tuples():
     assert coerce("multistep_weights", "0.5, 0.25,0.25") == (0.5, 0.25, 0.25)
     with pytest.raises(ConfigError, match="multistep_weights"):
         coerce("multistep_weights", "1,x")
+
+
+# --- reward ------------------------------------------------------------------------------
+
+def test_head_rewards_share_the_hidden_layers_on_every_path():
+    from tdil_jax import rewards
+    from tdil_jax.networks import PairDiscriminator
+
+    net = PairDiscriminator((16, 16), num_heads=3)
+    x = jax.random.normal(jax.random.PRNGKey(0), (8, 3))
+    e = jax.random.normal(jax.random.PRNGKey(1), (5, 3))
+    p = net.init(jax.random.PRNGKey(2), x, x)
+    w = jnp.asarray([0.5, 0.3, 0.2])
+    want = jax.nn.sigmoid(jax.vmap(lambda a: net.apply(p, jnp.broadcast_to(a, e.shape), e))(x)).sum(1)  # [B, 3]
+    for path, tol in (("faithful", 1e-6), ("split", 1e-5), ("split_bf16", 2e-2)):
+        per_k = rewards.head_rewards(net.apply, p, x, e, path)
+        np.testing.assert_allclose(per_k, want, rtol=tol)
+        np.testing.assert_allclose(rewards.tdil_reward(net.apply, p, x, e, path, w), want @ w, rtol=tol)
+
+
+# --- the trainer ------------------------------------------------------------------------------
+
+def test_k_set_of_one_is_bit_identical_to_one_step_tdil(tiny_tdil_trainer, point_demo):
+    """multistep_ks = (1,), w = (1,) runs the multi-head code (K = 1 head, the weights read
+    from hparams): same seed, 2 chunks, every state leaf, metric and eval number equal."""
+    def run(tr):
+        s = tr.prefill(tr.init(jax.random.PRNGKey(7)))
+        ms = []
+        for _ in range(2):
+            s, m = tr.train_chunk(s)
+            ms.append(jax.device_get(m))
+        return jax.device_get(s), ms, jax.device_get(tr.evaluate(s, jax.random.PRNGKey(8)))
+
+    a, ma, ea = run(tiny_tdil_trainer)
+    b, mb, eb = run(make_tdil_trainer(tiny_tdil(multistep_ks=(1,), multistep_weights=(1.0,)), point_demo))
+    hp = dict(b.hparams)
+    np.testing.assert_array_equal(hp.pop("multistep_weights"), [1.0])
+    b = b.replace(hparams=hp)
+    la, lb = jax.tree_util.tree_flatten_with_path(a)[0], jax.tree_util.tree_leaves(b)
+    assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    for (path, x), y in zip(la, lb):
+        assert x.dtype == y.dtype and np.array_equal(x, y), jax.tree_util.keystr(path)
+    for m, n in zip(ma, mb):
+        assert set(m) == set(n) and all(np.array_equal(m[k], n[k], equal_nan=True) for k in m)
+    assert all(np.array_equal(ea[k], eb[k]) for k in ea)
+
+
+@pytest.fixture(scope="module")
+def multi(point_demo):
+    """ks = {1, 2, 4}: the same start state trained one chunk with weights w and with 2w in
+    the same compiled program (chunks of one iteration, 4 updates: both train the same D),
+    then a second chunk."""
+    cfg = tiny_tdil(multistep_ks=(1, 2, 4), chunk_env_steps=4, eval_every=4)
+    tr = make_tdil_trainer(cfg, point_demo)
+    w = np.asarray(cfg.effective_multistep_weights, np.float32)
+    start = lambda: tr.prefill(tr.init(jax.random.PRNGKey(0)))
+    s, m_w = tr.train_chunk(start())
+    s2 = start()
+    s2, m_2w = tr.train_chunk(s2.replace(hparams={**s2.hparams, "multistep_weights": jnp.asarray(2 * w)}))
+    s, m = tr.train_chunk(s)
+    return {"cfg": cfg, "tr": tr, "s": s, "ms": [jax.device_get(x) for x in (m_w, m_2w, m)],
+            "ev": jax.device_get(tr.evaluate(s, jax.random.PRNGKey(1)))}
+
+
+def test_weights_are_dynamic_settings(multi):
+    m_w, m_2w, _ = multi["ms"]
+    np.testing.assert_allclose(m_2w["reward/agent"], 2 * m_w["reward/agent"], rtol=1e-6)
+    np.testing.assert_allclose(m_2w["reward/expert"], 2 * m_w["reward/expert"], rtol=1e-6)
+    for k in ("td/loss", "td/k2/loss", "td/k4/acc_pos"):
+        np.testing.assert_array_equal(m_w[k], m_2w[k])     # the same D in both
+    assert multi["tr"].train_chunk._cache_size() == 1      # one program for both weights
+
+
+def test_weights_sweep_per_run(multi):
+    tr, cfg = multi["tr"], multi["cfg"]
+    one = jax.eval_shape(tr.init, jax.random.PRNGKey(0))
+    states = jax.tree_util.tree_map(lambda x: jnp.zeros((3, *x.shape), x.dtype), one)
+    values = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), cfg.effective_multistep_weights]
+    states = sweep.apply_sweep(states, "multistep_weights", values)
+    np.testing.assert_allclose(sweep.swept_values(states, "multistep_weights"), values, rtol=1e-7)
+    with pytest.raises(ConfigError, match="one weight per k"):
+        sweep.apply_sweep(states, "multistep_weights", [(1.0, 0.0)] * 3)
+
+
+def test_multistep_is_one_program_with_per_k_logs(multi):
+    tr, s = multi["tr"], multi["s"]
+    assert tr.train_chunk._cache_size() == 1
+    assert callback_primitives(jax.make_jaxpr(tr.train_chunk)(s)) == []
+    m = multi["ms"][-1]
+    for k in ("td/acc_pos", "td/acc_easy", "td/acc_hard", "td/k2/acc_pos", "td/k2/acc_easy",
+              "td/k2/acc_hard", "td/k4/acc_pos", "td/k4/acc_easy", "td/k4/acc_hard", "td/loss_all_k"):
+        assert k in m and np.isfinite(m[k]), k
+    assert s.extra.disc_params["params"]["MLP_0"]["Dense_2"]["kernel"].shape[-1] == 3   # one head per k
+    ev = multi["ev"]
+    assert np.all(np.isfinite(ev["score"])) and ev["expert_score"] > 0
+
+
+def test_tuple_sweep_values_parse_validate_and_print():
+    cfg = tiny_tdil(multistep_ks=(1, 2))
+    field, values = sweep.parse_sweep("multistep_weights=1/0,0.5/0.5")
+    assert field == "multistep_weights" and values == [(1.0, 0.0), (0.5, 0.5)]
+    assert sweep.sweep_config(cfg, field, values) == cfg
+    with pytest.raises(ConfigError, match="one weight per k"):
+        sweep.sweep_config(cfg, field, [(1.0, 0.0, 0.0)])
+    with pytest.raises(ConfigError, match="needs multistep_ks"):
+        sweep.sweep_config(tiny_tdil(), field, values)
+    with pytest.raises(ConfigError, match="a/b"):
+        sweep.parse_sweep("multistep_weights=1/x")
+    assert sweep.format_value((1.0, 0.25)) == "1/0.25" and sweep.format_value(0.5) == "0.5"
+    assert sweep._value_columns(field, (1.0, 0.5)) == {"sweep/multistep_weights/0": 1.0,
+                                                       "sweep/multistep_weights/1": 0.5}
+    runs = [{"run": 0, "value": (1.0, 0.0)}, {"run": 1, "value": (0.5, 0.5)}]
+    rows = [{"seed": r, "env_steps": 10, "eval/return": -1.0 - r, "eval/relative_reward": 0.5} for r in (0, 1)]
+    text = sweep.format_table(sweep.summarize(rows, runs, -1.0, field), field)
+    assert "1/0" in text and "0.5/0.5" in text
+
+
+def test_cli_refuses_a_weight_sweep_without_ks(point_demo_path, tmp_path, capsys):
+    from tdil_jax.train import main
+
+    rc = main(["--env", "point", "--demo", str(point_demo_path), "--out", str(tmp_path / "r"), "--quiet",
+               *tiny_cli(), "--seeds", "2", "--sweep", "multistep_weights=1/0,0/1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "multistep_ks" in err and len(err.strip().splitlines()) == 1

@@ -32,8 +32,8 @@ def demo(point_demo_path):
 
 
 @pytest.fixture(scope="module")
-def bc_run(demo):
-    tr = make_tdil_trainer(tiny_tdil(), demo)
+def bc_run(tiny_tdil_trainer):
+    tr = tiny_tdil_trainer
     s = tr.prefill(tr.init(jax.random.PRNGKey(0)))
     s, m = tr.train_chunk(s)
     return tr, s, jax.device_get(m)

@@ -8,6 +8,8 @@ same compiled program and a comparison is one `vmap` over methods x seeds):
   tdil_bc  R_TDIL plus the BC cross-entropy -log pi(a^e | s^e)      (paper "R_sur + BC")
   bc       no RL: only the BC cross-entropy (Fig. 1 (e))
   l2_bc    R_L2 plus BC: a control that differs from tdil_bc only in the reward metric.
+  tdil_ms  R_tot(s') = sum_k w_k sum_j D_hat^(k)(s', s^e_j), multi-step expert proximity
+           (appendix A5, docs/MULTISTEP.md; needs `multistep_ks`); tdil_ms_bc adds BC.
 
 Discrete SAC (Christodoulou, 2019) with a softmax policy over the 4 moves and twin Q heads:
   critic  y = r + gamma sum_a' pi(a'|s') (min_i Qbar_i(s', a') - alpha log pi(a'|s'))
@@ -66,6 +68,7 @@ from tdil_jax.gridworld import env as env_lib
 from tdil_jax.gridworld.env import (NUM_ACTIONS, GridConfig, GridState, GridWorld, proximity_sets,
                                     reachability)
 from tdil_jax.networks import PairDiscriminator
+from tdil_jax.config import default_multistep_weights
 from tdil_jax.sac import SACState, adam, grad_step
 from tdil_jax.types import Transition
 
@@ -77,7 +80,11 @@ METHODS: dict[str, dict[str, float]] = {
     "tdil":    dict(w_irl=0.0, w_l2=0.0, w_tdil=1.0, bc_weight=0.0, sac_weight=1.0),
     "tdil_bc": dict(w_irl=0.0, w_l2=0.0, w_tdil=1.0, bc_weight=1.0, sac_weight=1.0),
     "l2_bc":   dict(w_irl=0.0, w_l2=1.0, w_tdil=0.0, bc_weight=1.0, sac_weight=1.0),
+    "tdil_ms":    dict(w_irl=0.0, w_l2=0.0, w_tdil=0.0, w_ms=1.0, bc_weight=0.0, sac_weight=1.0),
+    "tdil_ms_bc": dict(w_irl=0.0, w_l2=0.0, w_tdil=0.0, w_ms=1.0, bc_weight=1.0, sac_weight=1.0),
 }
+# the paper's six (the CLI's default); the multi-step ones need `multistep_ks`
+PAPER_METHODS = ("bc", "irl", "l2", "tdil", "tdil_bc", "l2_bc")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,6 +119,13 @@ class AgentConfig:
         target_entropy_ratio: H_target as a fraction of log 4.
         expert_critic_step: a second critic step on the expert batch (SPEC §7 step 6).
         reward_path: `tdil_reward` path ("faithful" or "split").
+        multistep_ks: the k set of the multi-step discriminators D^(k) (strictly increasing,
+            starting with 1); empty: none. When set, every run also trains them (one network,
+            a head per k, on k-step pairs of its own buffer) for the `tdil_ms` methods.
+        multistep_weights: w_k of R_tot; empty: 1 / (k |K|) (`default_multistep_weights`).
+        multistep_separate: one network per k instead of one network with a head per k
+            (the comparison of docs/MULTISTEP.md).
+        multistep_hidden_sizes: D^(k)'s hidden layers; empty: `disc_hidden_sizes`.
         methods: the methods a run trains (keys of METHODS).
         seeds: seeds per method.
         seed: the base seed.
@@ -139,7 +153,11 @@ class AgentConfig:
     target_entropy_ratio: float = 0.5
     expert_critic_step: bool = True
     reward_path: str = "split"
-    methods: tuple[str, ...] = tuple(METHODS)
+    multistep_ks: tuple[int, ...] = ()
+    multistep_weights: tuple[float, ...] = ()
+    multistep_separate: bool = False
+    multistep_hidden_sizes: tuple[int, ...] = ()
+    methods: tuple[str, ...] = PAPER_METHODS
     seeds: int = 2
     seed: int = 0
 
@@ -155,6 +173,17 @@ class AgentConfig:
             raise ValueError(f"reward_path must be 'faithful' or 'split', got {self.reward_path!r}")
         if min(self.num_envs, self.batch_size, self.seeds, self.iterations) < 1:
             raise ValueError("num_envs, batch_size, seeds and iterations must be >= 1")
+        ks = self.multistep_ks
+        if ks and (ks[0] != 1 or any(a >= b for a, b in zip(ks, ks[1:]))):
+            raise ValueError(f"multistep_ks must be strictly increasing from 1, e.g. (1, 2, 4); got {ks}")
+        if self.multistep_weights and len(self.multistep_weights) != len(ks):
+            raise ValueError(f"multistep_weights needs one weight per k of {ks}, got {self.multistep_weights}")
+        if not ks and any(METHODS[m].get("w_ms", 0.0) for m in self.methods):
+            raise ValueError("the tdil_ms methods need multistep_ks, e.g. multistep_ks=(1, 2, 4)")
+
+    @property
+    def effective_multistep_weights(self) -> tuple[float, ...]:
+        return self.multistep_weights or default_multistep_weights(self.multistep_ks)
 
 
 class CellMLP(nn.Module):
@@ -210,6 +239,9 @@ class DiscState:
     td_opt_state: Any
     gail_params: Any
     gail_opt_state: Any
+    ms_params: Any = None           # multi-step D^(k) (multistep_ks), its target and optimiser
+    ms_target_params: Any = None
+    ms_opt_state: Any = None
 
 
 @struct.dataclass
@@ -236,8 +268,9 @@ class GridTrainer(NamedTuple):
     prefill: Callable        # state -> state
     train_chunk: Callable    # state -> (state, metrics [chunk])
     policy_probs: Callable   # actor_params -> [C, 4]
-    reward_maps: Callable    # state -> {"irl": [C, 4], "l2": [C], "tdil": [C]}
+    reward_maps: Callable    # state -> {"irl": [C, 4], "l2": [C], "tdil": [C]} (+ "tdil_ms", "tdil_k{k}")
     td_probs: Callable       # td_params -> [C, C] D(s_i, s_j)
+    ms_probs: Callable       # ms_params -> [K, C, C] D^(k)(s_i, s_j) (multistep_ks)
 
 
 def compact(env: GridWorld, tr: Transition) -> Transition:
@@ -257,9 +290,12 @@ def expand(env: GridWorld, tr: Transition) -> Transition:
 
 def method_hparams(cfg: AgentConfig, method: str) -> dict[str, jax.Array]:
     """The dynamic scalars of one method (weights of METHODS plus the coefficients)."""
-    hp = {**METHODS[method], "gamma": cfg.gamma, "tau": cfg.tau, "disc_tau": cfg.disc_tau,
+    hp = {"w_ms": 0.0, **METHODS[method], "gamma": cfg.gamma, "tau": cfg.tau, "disc_tau": cfg.disc_tau,
           "alpha_pos": cfg.alpha_pos}
-    return {k: jnp.float32(v) for k, v in hp.items()}
+    hp = {k: jnp.float32(v) for k, v in hp.items()}
+    if cfg.multistep_ks:
+        hp["ms_weights"] = jnp.asarray(cfg.effective_multistep_weights, jnp.float32)
+    return hp
 
 
 def expert_on_device(env: GridWorld) -> Expert:
@@ -276,6 +312,28 @@ def l2_reward_map(env: GridWorld) -> jax.Array:
     expert_xy = env.xy_np[np.unique(np.concatenate([demo.cells, demo.next_cells]))]
     d = np.linalg.norm(env.xy_np[:, None, :] - expert_xy[None, :, :], axis=-1)
     return jnp.asarray(-d.min(axis=1), jnp.float32)
+
+
+def multistep_network(cfg: AgentConfig):
+    """(init(key, obs) -> params, logit(params, x, y) -> [..., K]) of the multi-step D^(k):
+    one network with a head per k, or (`multistep_separate`) K networks whose params are
+    stacked on a leading axis and applied with vmap. (None, None) without multistep_ks."""
+    K = len(cfg.multistep_ks)
+    if not K:
+        return None, None
+    hidden = tuple(cfg.multistep_hidden_sizes or cfg.disc_hidden_sizes)
+    if not cfg.multistep_separate:
+        net = PairDiscriminator(hidden, num_heads=K)
+        return (lambda key, obs: net.init(key, obs, obs)), net.apply
+    net = PairDiscriminator(hidden)
+
+    def init(key, obs):
+        return jax.vmap(lambda k: net.init(k, obs, obs))(jax.random.split(key, K))
+
+    def logit(params, x, y):
+        return jnp.moveaxis(jax.vmap(lambda p: net.apply(p, x, y))(params), 0, -1)
+
+    return init, logit
 
 
 def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentConfig()) -> GridTrainer:
@@ -298,9 +356,13 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
 
     td_logit = lambda p, x, y: td.apply(p, x, y)
     gail_logit = lambda p, s, a: gail.apply(p, s, a)
+    ms_init, ms_logit = multistep_network(cfg)     # (None, None) without multistep_ks
+    ms_ks = tuple(cfg.multistep_ks)
 
     def init(key, hparams) -> GridTrainState:
         k_actor, k_critic, k_td, k_gail, k_env, k_train = jax.random.split(key, 6)
+        if ms_ks:
+            k_train, k_ms = jax.random.split(k_train)
         obs, act = jnp.zeros((1, env.obs_size)), jnp.zeros((1, NUM_ACTIONS))
         actor_params = actor.init(k_actor, obs)
         critic_params = critic.init(k_critic, obs)
@@ -312,9 +374,11 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
                        alpha_opt_state=opt.init(log_alpha))
         td_params = td.init(k_td, obs, obs)
         gail_params = gail.init(k_gail, obs, act)
+        ms_params = ms_init(k_ms, obs) if ms_ks else None
         disc = DiscState(td_params=td_params, td_target_params=td_params,
                          td_opt_state=td_opt.init(td_params), gail_params=gail_params,
-                         gail_opt_state=opt.init(gail_params))
+                         gail_opt_state=opt.init(gail_params), ms_params=ms_params,
+                         ms_target_params=ms_params, ms_opt_state=td_opt.init(ms_params) if ms_ks else None)
         return GridTrainState(sac=sac, disc=disc,
                               buffer=buffer_lib.init(cfg.buffer_size, 1, 1),
                               env_state=env.reset(k_env, (E,)), key=k_train, step=jnp.int32(0),
@@ -344,11 +408,17 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
         return rewards_lib.tdil_reward(td_logit, td_target_params, all_obs, expert.next_obs,
                                        cfg.reward_path)
 
-    def reward(hp, disc: DiscState, r_tdil_map, obs, action, next_obs):
+    def ms_map(ms_target_params, hp):
+        """R_tot of arriving in each cell, [C] (R_tot = sum_k w_k R^(k), appendix A5)."""
+        return rewards_lib.tdil_reward(ms_logit, ms_target_params, all_obs, expert.next_obs, "faithful",
+                                       hp["ms_weights"])
+
+    def reward(hp, disc: DiscState, r_tdil_map, obs, action, next_obs, r_ms_map=None):
         nxt = env.cell_of(next_obs)
         r_irl = rewards_lib.gail_reward(gail_logit, disc.gail_params, obs, action)
-        return (hp["w_irl"] * r_irl + hp["w_l2"] * l2_scale * l2_map[nxt]
-                + hp["w_tdil"] * tdil_scale * r_tdil_map[nxt])
+        r = (hp["w_irl"] * r_irl + hp["w_l2"] * l2_scale * l2_map[nxt]
+             + hp["w_tdil"] * tdil_scale * r_tdil_map[nxt])
+        return r if r_ms_map is None else r + hp["w_ms"] * tdil_scale * r_ms_map[nxt]
 
     # Losses -------------------------------------------------------------------------------
     def critic_loss(critic_params, sac: SACState, obs, action, rew, next_obs, hp):
@@ -381,6 +451,8 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
     def train_step(state: GridTrainState, _):
         (key, k_env, k_td, k_gail_agent, k_gail_expert, k_agent, k_expert,
          k_actor_batch) = jax.random.split(state.key, 8)
+        if ms_ks:  # the k-step pairs of D^(k) get a key of their own
+            key, k_ms = jax.random.split(key)
         hp, sac, disc = state.hparams, state.sac, state.disc
 
         # 1. act in E envs and store the transitions
@@ -401,16 +473,34 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
             lambda p: disc_lib.gail_loss(gail_logit, p, expert.obs[ei], expert.action[ei],
                                          gb.obs, gb.action),
             disc.gail_params, disc.gail_opt_state, opt)
-        disc = DiscState(td_params=td_params, td_target_params=td_target, td_opt_state=td_opt_state,
-                         gail_params=gail_params, gail_opt_state=gail_opt_state)
+        disc = disc.replace(td_params=td_params, td_target_params=td_target, td_opt_state=td_opt_state,
+                            gail_params=gail_params, gail_opt_state=gail_opt_state)
+
+        # 3b. multi-step D^(k): head k = 1 on the one-step batch, k > 1 on k-step pairs
+        m_ms = {}
+        if ms_ks:
+            pairs = [(tb.obs, tb.next_obs)]
+            for kk, k in zip(jax.random.split(k_ms, len(ms_ks) - 1), ms_ks[1:]):
+                pb = buffer_lib.sample_k_step(buf, kk, B, k, E)
+                pairs.append((env.observe(pb.obs[:, 0].astype(jnp.int32)),
+                              env.observe(pb.next_obs[:, 0].astype(jnp.int32))))
+            ms_params, ms_opt_state, _, m_ms = grad_step(
+                lambda p: disc_lib.multistep_td_loss(ms_logit, p, pairs, ms_ks, hp["alpha_pos"],
+                                                     cfg.hard_negatives),
+                disc.ms_params, disc.ms_opt_state, td_opt)
+            disc = disc.replace(ms_params=ms_params, ms_opt_state=ms_opt_state,
+                                ms_target_params=disc_lib.target_update(ms_params, disc.ms_target_params,
+                                                                        hp["disc_tau"]))
+            m_ms = {"ms/" + k: v for k, v in m_ms.items()}
 
         # 4. batches and rewards (from D_hat and the new D_gail)
         ab = expand(env, buffer_lib.sample(buf, k_agent, B))                  # leaves [B, ...]
         xi = jax.random.randint(k_expert, (B,), 0, expert.obs.shape[0])
         e_obs, e_act, e_next = expert.obs[xi], expert.action[xi], expert.next_obs[xi]
         r_map = tdil_map(td_target)                                           # [C]
-        r_agent = reward(hp, disc, r_map, ab.obs, ab.action, ab.next_obs)     # [B]
-        r_expert = reward(hp, disc, r_map, e_obs, e_act, e_next)              # [B]
+        r_ms = ms_map(disc.ms_target_params, hp) if ms_ks else None           # [C]
+        r_agent = reward(hp, disc, r_map, ab.obs, ab.action, ab.next_obs, r_ms)   # [B]
+        r_expert = reward(hp, disc, r_map, e_obs, e_act, e_next, r_ms)            # [B]
 
         # 5. critic on the agent batch, then on the expert batch
         c_params, c_opt, c_loss, m_c = grad_step(critic_loss, sac.critic_params, sac.critic_opt_state,
@@ -437,7 +527,10 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
         # 8. the greedy rollout from the evaluation start (paper Fig. 2)
         greedy = jnp.argmax(actor.apply(sac.actor_params, all_obs), axis=-1)  # [C]
         _, steps = env.greedy_rollout(greedy)
-        metrics = {**m_td, **m_gail, "critic_loss": c_loss, "q": m_c["q"],
+        m_starts = {}
+        if env.start_cells is not None:   # greedy steps from every configured start cell
+            m_starts["steps_from_starts"] = jax.vmap(lambda c: env.greedy_rollout(greedy, c)[1])(env.start_cells)
+        metrics = {**m_td, **m_gail, **m_ms, **m_starts, "critic_loss": c_loss, "q": m_c["q"],
                    "entropy": m_a["entropy"], "bc_ce": m_a["bc_ce"], "alpha": jnp.exp(log_alpha),
                    "reward/agent": jnp.mean(r_agent), "reward/expert": jnp.mean(r_expert),
                    "steps_to_goal": steps}
@@ -456,16 +549,25 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
         obs_rep = jnp.repeat(all_obs, NUM_ACTIONS, axis=0)
         act_rep = jnp.tile(jnp.eye(NUM_ACTIONS), (C, 1))
         irl = rewards_lib.gail_reward(gail_logit, state.disc.gail_params, obs_rep, act_rep)
-        return {"irl": irl.reshape(C, NUM_ACTIONS), "l2": l2_map,
+        maps = {"irl": irl.reshape(C, NUM_ACTIONS), "l2": l2_map,
                 "tdil": tdil_map(state.disc.td_target_params)}
+        if ms_ks:
+            maps["tdil_ms"] = ms_map(state.disc.ms_target_params, state.hparams)
+            per_k = rewards_lib.head_rewards(ms_logit, state.disc.ms_target_params, all_obs, expert.next_obs)
+            maps.update({f"tdil_k{k}": per_k[:, i] for i, k in enumerate(ms_ks)})
+        return maps
 
     def td_probs(td_params):
         return jax.vmap(lambda x: jax.nn.sigmoid(td_logit(
             td_params, jnp.broadcast_to(x, all_obs.shape), all_obs)))(all_obs)
 
+    def ms_probs(ms_params):
+        logits = jax.vmap(lambda x: ms_logit(ms_params, jnp.broadcast_to(x, all_obs.shape), all_obs))(all_obs)
+        return jnp.moveaxis(jax.nn.sigmoid(logits), -1, 0)                    # [K, C, C]
+
     return GridTrainer(env=env, agent_cfg=cfg, expert=expert, l2_map=l2_map, init=init,
                        prefill=prefill, train_chunk=train_chunk, policy_probs=policy_probs,
-                       reward_maps=reward_maps, td_probs=td_probs)
+                       reward_maps=reward_maps, td_probs=td_probs, ms_probs=ms_probs)
 
 
 # Running several methods at once ---------------------------------------------------------
@@ -474,15 +576,15 @@ class RunResult(NamedTuple):
 
     methods: tuple[str, ...]
     state: GridTrainState
-    metrics: dict            # name -> [M, S, iterations]
+    metrics: dict            # name -> [M, S, iterations, ...]
     wall_s: float            # training wall time (compile included)
 
 
 def stacked_hparams(cfg: AgentConfig) -> dict[str, jax.Array]:
     """hparams with leading axes [methods, seeds]."""
     per = [method_hparams(cfg, m) for m in cfg.methods]
-    return {k: jnp.broadcast_to(jnp.stack([p[k] for p in per])[:, None], (len(per), cfg.seeds))
-            for k in per[0]}
+    stacked = {k: jnp.stack([p[k] for p in per]) for k in per[0]}                 # [M, ...]
+    return {k: jnp.broadcast_to(v[:, None], (len(per), cfg.seeds, *v.shape[1:])) for k, v in stacked.items()}
 
 
 def run_keys(seed: int, n: int) -> jax.Array:
@@ -521,7 +623,7 @@ def train_methods(trainer: GridTrainer, log: Callable[[str], None] | None = None
             log(f"chunk {c + 1}/{cfg.iterations // cfg.chunk_iterations}  "
                 f"{time.perf_counter() - t0:5.1f}s  steps to goal: "
                 + "  ".join(f"{n}={s:.0f}" for n, s in zip(cfg.methods, steps)))
-    metrics = {k: np.concatenate([np.asarray(m[k]) for m in chunks], axis=-1) for k in chunks[0]}
+    metrics = {k: np.concatenate([np.asarray(m[k]) for m in chunks], axis=2) for k in chunks[0]}  # [M, S, T, ...]
     jax.block_until_ready(state)
     return RunResult(methods=cfg.methods, state=state, metrics=metrics,
                      wall_s=time.perf_counter() - t0)
@@ -555,6 +657,19 @@ def td_accuracy(trainer: GridTrainer, td_params) -> dict[str, float]:
             "expert_proximity": float(ok[:, expert_cells].mean()),
             "reachable_pairs": float(ok[reach].mean()),
             "unreachable_pairs": float(ok[~reach].mean())}
+
+
+def multistep_accuracy(trainer: GridTrainer, ms_params) -> dict[str, dict[str, float]]:
+    """Accuracy (threshold 0.5) of each head D^(k) against the exact <= k-step reachability,
+    on every ordered cell pair, and on the reachable / unreachable pairs alone."""
+    probs = np.asarray(trainer.ms_probs(ms_params)) > 0.5                     # [K, C, C]
+    out = {}
+    for pred, k in zip(probs, trainer.agent_cfg.multistep_ks):
+        reach = env_lib.reachability_within(trainer.env.cfg, k)
+        ok = pred == reach
+        out[f"k={k}"] = {"all_pairs": float(ok.mean()), "reachable_pairs": float(ok[reach].mean()),
+                         "unreachable_pairs": float(ok[~reach].mean())}
+    return out
 
 
 def reward_contrast(trainer: GridTrainer, r_map) -> dict[str, float]:
@@ -613,6 +728,58 @@ def td_ablation(grid_cfg: GridConfig, cfg: AgentConfig, alphas=(0.9, 0.99), step
             tag = f"alpha={a}, hard_negatives={hard}"
             out[tag] = {"all_pairs": float(acc), "reachable_pairs": float(ar)}
     return out
+
+
+def random_walk_pairs(env: GridWorld, key, batch_size: int, k: int):
+    """k-step positives of a uniform random policy from uniform cells: (s_0, s_i) with i
+    uniform in 1..k, cell indices [B] each (the data of `multistep_ablation`)."""
+    k_cell, k_i, k_moves = jax.random.split(key, 3)
+    start = jax.random.randint(k_cell, (batch_size,), 0, env.num_cells)
+    steps = jax.random.randint(k_i, (batch_size,), 1, k + 1)
+    moves = jax.random.randint(k_moves, (k, batch_size), 0, NUM_ACTIONS)
+    cell = start
+    for j in range(k):
+        cell = jnp.where(j < steps, env.move(cell, moves[j]), cell)
+    return start, cell
+
+
+def multistep_ablation(grid_cfg: GridConfig, cfg: AgentConfig, steps: int = 1200, seeds: int = 2,
+                       seed: int = 0) -> dict:
+    """D^(k) (the `multistep_*` fields of `cfg`) trained alone on uniform random-walk k-step
+    pairs (`random_walk_pairs`), `seeds` seeds: accuracy of each head against the exact
+    <= k-step reachability (all pairs, reachable, unreachable). Separates what the network
+    and loss can learn from what an agent's data shows it."""
+    env = GridWorld(grid_cfg)
+    ks = tuple(cfg.multistep_ks)
+    init, logit = multistep_network(cfg)
+    opt = adam(cfg.disc_lr)
+    all_obs = env.all_obs()
+    exact = jnp.stack([jnp.asarray(env_lib.reachability_within(grid_cfg, k)) for k in ks])   # [K, C, C]
+
+    def run(key):
+        k_init, k_data = jax.random.split(key)
+        params = init(k_init, all_obs[:1])
+
+        def step(carry, k_step):
+            params, opt_state = carry
+            pairs = [tuple(env.observe(c) for c in random_walk_pairs(env, kk, cfg.batch_size, k))
+                     for kk, k in zip(jax.random.split(k_step, len(ks)), ks)]
+            params, opt_state, _, _ = grad_step(
+                lambda p: disc_lib.multistep_td_loss(logit, p, pairs, ks, cfg.alpha_pos, cfg.hard_negatives),
+                params, opt_state, opt)
+            return (params, opt_state), None
+
+        (params, _), _ = jax.lax.scan(step, (params, opt.init(params)), jax.random.split(k_data, steps))
+        logits = jax.vmap(lambda x: logit(params, jnp.broadcast_to(x, all_obs.shape), all_obs))(all_obs)
+        ok = (jnp.moveaxis(logits, -1, 0) > 0) == exact                                # [K, C, C]
+        n_reach = jnp.sum(exact, axis=(1, 2))
+        return (jnp.mean(ok, axis=(1, 2)), jnp.sum(ok & exact, axis=(1, 2)) / n_reach,
+                jnp.sum(ok & ~exact, axis=(1, 2)) / (exact[0].size - n_reach))
+
+    acc = jax.device_get(jax.jit(jax.vmap(run))(jax.random.split(jax.random.key(seed, impl="rbg"), seeds)))
+    return {f"k={k}": {name: np.asarray(a)[:, i].tolist() for name, a in
+                       zip(("all_pairs", "reachable_pairs", "unreachable_pairs"), acc)}
+            for i, k in enumerate(ks)}
 
 
 def summarize(trainer: GridTrainer, result: RunResult) -> dict:

@@ -13,7 +13,9 @@ stays in the absorbing goal up to `horizon` steps: the demo is a whole episode o
 fixed-horizon MDP, as a demo is in the main trainer (SPEC "Environments").
 
 `reachability` is the exact one-step reachability matrix, the target of the optimal
-transition discriminator D*(s_i, s_j) = max_a 1[P(s_j | s_i, a) > 0] (paper Eq. 6).
+transition discriminator D*(s_i, s_j) = max_a 1[P(s_j | s_i, a) > 0] (paper Eq. 6);
+`reachability_within(cfg, k)` is the exact <= k-step one, the target of the multi-step
+discriminator D^(k) (appendix A5, docs/MULTISTEP.md).
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ class GridConfig:
         walls: barrier segments, each a pair of 4-adjacent cells it separates.
         horizon: episode length (paper Fig. 2: a limit of 50 steps).
         absorbing_goal: every move from the goal stays at the goal.
+        start_cells: where episodes start, uniformly; empty: every cell (the paper's p0).
 
     Observations are one-hot cells: [width * height] float32.
     """
@@ -76,12 +79,15 @@ class GridConfig:
     walls: tuple[Wall, ...] = DEFAULT_WALLS
     horizon: int = 50
     absorbing_goal: bool = True
+    start_cells: tuple[Cell, ...] = ()
 
     def __post_init__(self):
         if self.width < 1 or self.height < 1 or self.width * self.height < 2:
             raise ValueError(f"grid must have at least 2 cells, got {self.width}x{self.height}")
         for name in ("goal", "expert_start", "eval_start"):
             self._check_cell(getattr(self, name), name)
+        for c in self.start_cells:
+            self._check_cell(c, "start cell")
         for a, b in self.walls:
             self._check_cell(a, "wall cell")
             self._check_cell(b, "wall cell")
@@ -145,6 +151,27 @@ def reachability(cfg: GridConfig) -> np.ndarray:
     return reach
 
 
+def reachability_within(cfg: GridConfig, k: int) -> np.ndarray:
+    """Exact <= k-step reachability: R[i, j] = some sequence of 1..k moves takes i to j.
+
+    The target of D^(k), whose positives are (s_t, s_{t+i}) with 1 <= i <= k. Monotone in
+    k; the diagonal holds wherever a cycle of length <= k returns (a bump, or two moves
+    out and back for k >= 2)."""
+    return within_k_steps(reachability(cfg), k)
+
+
+def within_k_steps(step_reach: np.ndarray, k: int) -> np.ndarray:
+    """<= k-step reachability of any finite system from its one-step matrix [S, S] bool."""
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    step = np.asarray(step_reach).astype(np.int64)
+    reach, frontier = step > 0, step > 0
+    for _ in range(k - 1):
+        frontier = (frontier.astype(np.int64) @ step) > 0   # exactly one more move
+        reach |= frontier
+    return reach
+
+
 def cell_xy(cfg: GridConfig) -> np.ndarray:
     """[num_cells, 2] float32 (x, y) coordinates of every cell."""
     i = np.arange(cfg.num_cells)
@@ -173,13 +200,20 @@ def shortest_path(cfg: GridConfig, start: Cell | None = None,
 
 def distances_to_goal(cfg: GridConfig) -> np.ndarray:
     """[num_cells] int: the fewest moves from each cell to the goal (walls respected; -1: never)."""
+    return distances_to(cfg, [cfg.index(cfg.goal)])
+
+
+def distances_to(cfg: GridConfig, targets) -> np.ndarray:
+    """[num_cells] int: the fewest moves from each cell to the nearest of the cell indices
+    `targets` (0 on them; walls respected; -1: never)."""
     nxt = transition_table(cfg)
+    targets = np.asarray(targets, np.int64)
     big = cfg.num_cells + 1
     dist = np.full(cfg.num_cells, big, np.int64)
-    dist[cfg.index(cfg.goal)] = 0
+    dist[targets] = 0
     for _ in range(cfg.num_cells):                      # Bellman relaxation to the fixed point
         dist = np.minimum(dist, 1 + dist[nxt].min(axis=1))
-        dist[cfg.index(cfg.goal)] = 0
+        dist[targets] = 0
     return np.where(dist >= big, -1, dist)
 
 
@@ -214,6 +248,8 @@ class GridWorld:
         self.table = jnp.asarray(self.table_np)          # [C, 4]
         self.xy_np = cell_xy(cfg)
         self.xy = jnp.asarray(self.xy_np)                # [C, 2]
+        self.start_cells = (jnp.asarray([cfg.index(c) for c in cfg.start_cells], jnp.int32)
+                            if cfg.start_cells else None)
 
     def observe(self, cell):
         """Observation of cell indices [...] -> [..., obs_size] float32."""
@@ -232,8 +268,11 @@ class GridWorld:
         return self.table[cell, action]
 
     def reset(self, key, shape=()):
-        """Uniform random start cells (the paper's uniform p0(s0))."""
-        cell = jax.random.randint(key, shape, 0, self.num_cells, jnp.int32)
+        """Uniform random start cells (the paper's uniform p0(s0)), or uniform over `start_cells`."""
+        if self.start_cells is None:
+            cell = jax.random.randint(key, shape, 0, self.num_cells, jnp.int32)
+        else:
+            cell = self.start_cells[jax.random.randint(key, shape, 0, self.start_cells.shape[0])]
         return GridState(cell=cell, t=jnp.zeros(shape, jnp.int32))
 
     def step(self, state: GridState, action, key):

@@ -16,10 +16,12 @@ from matplotlib.figure import Figure
 from tdil_jax.gridworld.env import MOVES, GridConfig, reachability
 
 LABELS = {"bc": "BC", "irl": "basic IRL (GAIL)", "l2": "L2", "tdil": "TDIL",
-          "tdil_bc": "TDIL + BC", "l2_bc": "L2 + BC"}
+          "tdil_bc": "TDIL + BC", "l2_bc": "L2 + BC", "tdil_ms": "multi-step TDIL",
+          "tdil_ms_bc": "multi-step TDIL + BC"}
 COLOURS = {"bc": "tab:purple", "irl": "tab:orange", "l2": "tab:blue", "tdil": "tab:green",
-           "tdil_bc": "tab:olive", "l2_bc": "tab:cyan"}
-STYLES = {"bc": (0, (1, 1)), "l2": (0, (5, 2)), "l2_bc": (0, (2, 2)), "tdil_bc": (0, (6, 1, 1, 1))}
+           "tdil_bc": "tab:olive", "l2_bc": "tab:cyan", "tdil_ms": "tab:red", "tdil_ms_bc": "tab:brown"}
+STYLES = {"bc": (0, (1, 1)), "l2": (0, (5, 2)), "l2_bc": (0, (2, 2)), "tdil_bc": (0, (6, 1, 1, 1)),
+          "tdil_ms_bc": (0, (6, 1, 1, 1))}
 
 
 def _save(fig: Figure, path) -> Path:
@@ -194,4 +196,41 @@ def plot_proximity(cfg: GridConfig, demo, td_probs, path, accuracy: dict | None 
           norm=colors.PowerNorm(0.3, vmin=0.0, vmax=max(r_exact.max(), 1.0)), fmt="{:.0f}")
     for ax in axes:
         _path_arrows(ax, cfg, list(demo.path_cells), colour="tab:blue", lw=1.0)
+    return _save(fig, path)
+
+
+def plot_multistep_maps(cfg: GridConfig, learned: dict, exact: dict, demo, path) -> Path:
+    """Multi-step reward maps (appendix A5): per cell, R^(k)(s') = sum_j D_hat^(k)(s', s^e_j)
+    of the learned heads (top row) and of the exact <= k-step reachability (bottom row),
+    one column per key of `learned` / `exact` (e.g. "k=1", "k=2", "k=4", "R_tot")."""
+    cols = list(learned)
+    fig = Figure(figsize=(4.5 * len(cols), 8.8))
+    axes = fig.subplots(2, len(cols), squeeze=False)
+    for row, (maps, what) in enumerate(((learned, "learned D_hat"), (exact, "exact"))):
+        for ax, name in zip(axes[row], cols):
+            v = np.asarray(maps[name], float)
+            _heat(ax, fig, cfg, v, f"{name}: {what}  (colour: power 0.3)",
+                  norm=colors.PowerNorm(0.3, vmin=0.0, vmax=max(float(v.max()), 1e-6)), fmt="{:.1f}")
+            _path_arrows(ax, cfg, list(demo.path_cells), colour="w", lw=1.0)
+    return _save(fig, path)
+
+
+def plot_success_curves(curves: dict, env_steps, path, title: str) -> Path:
+    """Fraction of start cells from which the greedy policy reaches the goal, during training.
+
+    `curves`: name -> [seeds, T] fractions; drawn: the mean and the mean +- std band."""
+    fig = Figure(figsize=(6.4, 3.8))
+    ax = fig.add_subplot()
+    for name, c in curves.items():
+        c = np.asarray(c, float)
+        colour = COLOURS.get(name)
+        m, sd = c.mean(axis=0), c.std(axis=0)
+        ax.plot(env_steps, m, label=f"{LABELS.get(name, name)} ({c.shape[0]} seeds)", color=colour, lw=1.6,
+                ls=STYLES.get(name, "-"))
+        ax.fill_between(env_steps, np.clip(m - sd, 0, 1), np.clip(m + sd, 0, 1), color=colour, alpha=0.15, lw=0)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("greedy success from the start cells")
+    ax.set_title(title, fontsize=8)
+    ax.legend(fontsize=7, loc="lower right")
     return _save(fig, path)
