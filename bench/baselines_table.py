@@ -37,6 +37,18 @@ def cell(ms) -> str:
     return "–" if ms["mean"] is None else f"{ms['mean']:.2f} ± {ms['std']:.2f}"
 
 
+def normalized_table(title: str, first: str, entries: dict, wall: bool = False) -> list[str]:
+    """Markdown lines: a row per entry (name -> results with final / oracle / blind
+    normalised returns, and `wall_clock_s` when `wall`)."""
+    extra = " wall s |" if wall else ""
+    lines = [title, "", f"| {first} | final | oracle-best | blind-best |{extra}",
+             "|---|---|---|---|" + ("---|" if wall else "")]
+    for name, m in entries.items():
+        lines.append(f"| {name} | {cell(m['final_normalized'])} | {cell(m['oracle_normalized'])} | "
+                     f"{cell(m['blind_normalized'])} |" + (f" {m['wall_clock_s']:.0f} |" if wall else ""))
+    return lines
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="hopper")
@@ -68,12 +80,8 @@ def main():
                                 "oracle_normalized": entry["oracle_normalized"],
                                 "blind_normalized": entry["blind_normalized"]}
         write_json(out / f"baselines_{args.env}.json", rec)
-    lines = [f"{args.env}, 1 demo (return {rec['demo_return']:.1f}), {args.seeds} seeds, "
-             f"{args.steps:,} env steps; normalised return mean ± std", "",
-             "| method | final | oracle-best | blind-best |", "|---|---|---|---|"]
-    for name, m in rec["methods"].items():
-        lines.append(f"| {name} | {cell(m['final_normalized'])} | {cell(m['oracle_normalized'])} | "
-                     f"{cell(m['blind_normalized'])} |")
+    lines = normalized_table(f"{args.env}, 1 demo (return {rec['demo_return']:.1f}), {args.seeds} seeds, "
+                             f"{args.steps:,} env steps; normalised return mean ± std", "method", rec["methods"])
     (out / f"baselines_{args.env}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

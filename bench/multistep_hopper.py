@@ -32,9 +32,8 @@ from tdil_jax.expert import package_versions  # noqa: E402
 from tdil_jax.sweep import run_sweep  # noqa: E402
 from tdil_jax.train import load_demo  # noqa: E402
 
-
-def cell(ms) -> str:
-    return "–" if ms["mean"] is None else f"{ms['mean']:.2f} ± {ms['std']:.2f}"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from baselines_table import normalized_table  # noqa: E402
 
 
 def main() -> int:
@@ -76,12 +75,9 @@ def run(args) -> int:
                                  "oracle_normalized": entry["oracle_normalized"],
                                  "blind_normalized": entry["blind_normalized"], "runs": res["runs"]}
         write_json(out / f"multistep_{args.env}.json", rec)
-    lines = [f"{args.env} tdil+bc, 1 demo (return {rec['demo_return']:.1f}), {args.seeds} seeds, "
-             f"{args.steps:,} env steps; normalised return mean ± std", "",
-             "| k set | final | oracle-best | blind-best | wall s |", "|---|---|---|---|---|"]
-    for name, m in rec["programs"].items():
-        lines.append(f"| {name} | {cell(m['final_normalized'])} | {cell(m['oracle_normalized'])} | "
-                     f"{cell(m['blind_normalized'])} | {m['wall_clock_s']:.0f} |")
+    lines = normalized_table(f"{args.env} tdil+bc, 1 demo (return {rec['demo_return']:.1f}), {args.seeds} seeds, "
+                             f"{args.steps:,} env steps; normalised return mean ± std", "k set", rec["programs"],
+                             wall=True)
     (out / f"multistep_{args.env}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -1,9 +1,10 @@
 """The motivating grid world (paper §3): dynamics, exact reachability, and trained measurements.
 
-The trained tests share one vmapped run of L2 and TDIL (module fixture) with the CLI's
-settings and base seed, one seed each; they measure, they do not mock. (A vmapped batch's
-floating-point results depend on its size, so the numbers are close to the CLI's 6 x 2 run,
-not bit-identical.)
+The trained tests share one vmapped run of L2, TDIL and multi-step TDIL (module fixture;
+k in {1, 2}, whose D^(k) every run trains) with the CLI's settings and base seed, one seed
+each; they measure, they do not mock. (The multi-step network adds a key split, and a
+vmapped batch's floating-point results depend on its size, so the numbers are close to the
+CLI's 6 x 2 run, not bit-identical.)
 """
 
 import dataclasses
@@ -14,8 +15,9 @@ import numpy as np
 import pytest
 
 from tdil_jax.gridworld import agent as A
-from tdil_jax.gridworld.env import (GridConfig, GridWorld, distances_to_goal, proximity_sets,
-                                    reachability, shortest_path, transition_table)
+from tdil_jax import buffer as buffer_lib
+from tdil_jax.gridworld.env import (GridConfig, GridWorld, distances_to, distances_to_goal, proximity_sets,
+                                    reachability, reachability_within, shortest_path, transition_table)
 
 UP, RIGHT, DOWN, LEFT = range(4)
 
@@ -100,7 +102,8 @@ def test_config_validation():
 # Trained measurements (shared) ---------------------------------------------------------
 @pytest.fixture(scope="module")
 def trained():
-    trainer = A.make_trainer(GridConfig(), A.AgentConfig(methods=("l2", "tdil"), seeds=1))
+    trainer = A.make_trainer(GridConfig(), A.AgentConfig(methods=("l2", "tdil", "tdil_ms"), seeds=1,
+                                                         multistep_ks=(1, 2)))
     return trainer, A.train_methods(trainer)
 
 
@@ -136,3 +139,69 @@ def test_train_chunk_has_no_host_callbacks(trained):
     trainer, result = trained
     jaxpr = str(jax.make_jaxpr(trainer.train_chunk)(A.select(result, "tdil")))
     assert "callback" not in jaxpr
+
+
+# Multi-step expert proximity (docs/MULTISTEP.md) ----------------------------------------
+def test_reachability_within_k_on_the_hand_checked_2x2():
+    cfg = GridConfig(width=2, height=2, goal=(1, 1), expert_start=(0, 0), eval_start=(0, 0),
+                     walls=(((0, 0), (1, 0)),), horizon=5)
+    np.testing.assert_array_equal(reachability_within(cfg, 1), reachability(cfg))
+    want = reachability(cfg).copy()
+    want[0, 3] = True                   # (0,0) -> up -> right: the goal in two moves
+    want[1, [1, 3]] = True              # (1,0): bump (stay) or up to the goal
+    np.testing.assert_array_equal(reachability_within(cfg, 2), want)
+    np.testing.assert_array_equal(reachability_within(cfg, 3), want)   # nothing new after 2
+    big = GridConfig()
+    r = [reachability_within(big, k) for k in (1, 2, 4)]
+    assert np.all(r[0] <= r[1]) and np.all(r[1] <= r[2])              # monotone in k
+    d = distances_to(big, [big.index(big.goal)])
+    np.testing.assert_array_equal(r[2][:, big.index(big.goal)], (d >= 0) & (d <= 4))
+
+
+def test_reversed_pairs_are_no_negatives_in_the_grid_at_any_k():
+    """The hard-negative answer of docs/MULTISTEP.md, exactly: without the absorbing goal,
+    every <= k-reachable pair's reversal is <= k-reachable too (every move can be undone),
+    for every k; with it, only the pairs that enter the goal are correct negatives."""
+    free = GridConfig(absorbing_goal=False)
+    cfg = GridConfig()
+    goal = cfg.index(cfg.goal)
+    for k in (1, 2, 4):
+        r = reachability_within(free, k)
+        np.testing.assert_array_equal(r, r.T)
+        ra = reachability_within(cfg, k)
+        one_way = ra & ~ra.T
+        assert one_way.any() and np.all(np.flatnonzero(one_way.any(axis=0)) == goal)
+
+
+def test_start_cells_set_where_episodes_start():
+    starts = ((0, 0), (1, 0), (0, 9))
+    env = GridWorld(GridConfig(start_cells=starts))
+    cells = np.asarray(env.reset(jax.random.PRNGKey(0), (500,)).cell)
+    assert set(cells.tolist()) == {env.cfg.index(c) for c in starts}
+    with pytest.raises(ValueError, match="start cell"):
+        GridConfig(start_cells=((10, 0),))
+
+
+def test_multistep_grid_run_logs_maps_and_exact_pairs(trained):
+    trainer, result = trained
+    m = result.metrics
+    for k in ("ms/td/acc_pos", "ms/td/k2/acc_pos", "ms/td/k2/acc_easy", "ms/td/loss_all_k"):
+        assert np.all(np.isfinite(m[k])), k
+    st = A.select(result, "tdil_ms")
+    maps = trainer.reward_maps(st)
+    w = np.asarray(trainer.agent_cfg.effective_multistep_weights)
+    per_k = np.stack([maps[f"tdil_k{k}"] for k in (1, 2)], -1)
+    np.testing.assert_allclose(maps["tdil_ms"], per_k @ w, rtol=1e-5)
+    assert trainer.ms_probs(st.disc.ms_params).shape == (2, 100, 100)
+    acc = A.multistep_accuracy(trainer, st.disc.ms_params)
+    print("multi-step D^(k) accuracy vs exact <= k reachability:", acc)
+    assert acc["k=1"]["all_pairs"] > 0.9 and acc["k=2"]["all_pairs"] > 0.9
+    # every k-step positive drawn from the agent's own buffer (across its auto-resets to
+    # random cells) is exactly <= k-reachable
+    for k in (2, 4):
+        p = jax.device_get(jax.jit(buffer_lib.sample_k_step, static_argnums=(2, 3, 4))(
+            st.buffer, jax.random.PRNGKey(k), 4000, k, trainer.agent_cfg.num_envs))
+        s, e = p.obs[:, 0].astype(int), p.next_obs[:, 0].astype(int)
+        assert reachability_within(trainer.env.cfg, k)[s, e].all() and p.steps.max() == k
+    with pytest.raises(ValueError, match="need multistep_ks"):
+        A.AgentConfig(methods=("tdil_ms",))

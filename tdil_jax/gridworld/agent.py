@@ -567,7 +567,7 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
 
     return GridTrainer(env=env, agent_cfg=cfg, expert=expert, l2_map=l2_map, init=init,
                        prefill=prefill, train_chunk=train_chunk, policy_probs=policy_probs,
-                       reward_maps=reward_maps, td_probs=td_probs, ms_probs=ms_probs)
+                       reward_maps=reward_maps, td_probs=td_probs, ms_probs=jax.jit(ms_probs))
 
 
 # Running several methods at once ---------------------------------------------------------
