@@ -10,6 +10,8 @@ Four parts, each written into OUT/results.json (card, commit, command, config, n
             zero on every first move): greedy success from those starts during training,
             TDIL vs multi-step TDIL (and + BC) -> success_far_starts.png; env steps to 90 %
             and 100 % success per seed.
+  payoff_exact  the same with the rewards from the exact D* and D^(k)* (the learned D's
+            still train, unused): does the multi-step reward pay off when D is perfect?
   hard      is the reversed pair (s_{t+i}, s_t) still a negative for k > 1? Exact: the share
             of the agents' own k-step pairs whose reversal is <= k-reachable (a false
             negative), the same in a 1-D world with momentum, and D^(k) trained with and
@@ -115,7 +117,7 @@ def main():
     p.add_argument("--payoff-seeds", type=int, default=8, help="seeds of the payoff part")
     p.add_argument("--iterations", type=int, default=1200)
     p.add_argument("--hidden", default="256", help="hidden layers of D^(k) (comma separated)")
-    p.add_argument("--parts", default="accuracy,payoff,hard,net")
+    p.add_argument("--parts", default="accuracy,payoff,payoff_exact,hard,net")
     p.add_argument("--quick", action="store_true", help="tiny sizes: a dry run of the code path")
     args = p.parse_args()
     t_start = time.time()
@@ -175,20 +177,24 @@ def main():
                                     "params": {"heads": hidden, "separate": hidden}}
         save()
 
-    if "payoff" in parts:
+    for part in ("payoff", "payoff_exact"):
+        if part not in parts:
+            continue
         t0 = time.time()
         starts = far_cells(grid)
         far = dataclasses.replace(grid, start_cells=starts)
-        cfg = dataclasses.replace(base, methods=("tdil", "tdil_ms", "tdil_bc", "tdil_ms_bc"), seeds=args.payoff_seeds)
+        cfg = dataclasses.replace(base, methods=("tdil", "tdil_ms", "tdil_bc", "tdil_ms_bc"), seeds=args.payoff_seeds,
+                                  exact_rewards=part == "payoff_exact")
         trainer = A.make_trainer(far, cfg)
         result = A.train_methods(trainer, log=print)
         steps = np.asarray(result.metrics["steps_from_starts"])          # [M, S, T, starts]
         success = (steps < far.horizon).mean(axis=-1)                     # [M, S, T]
         env_steps = (cfg.warmup_iterations + np.arange(1, cfg.iterations + 1)) * cfg.num_envs
         curves = {m: success[i] for i, m in enumerate(cfg.methods)}
-        f = plots.plot_success_curves(curves, env_steps, out / "success_far_starts.png",
-                                      f"greedy success from the {len(starts)} cells >= 3 moves from the demo "
-                                      f"(mean +- std over {cfg.seeds} seeds)")
+        which = "exact D* rewards" if cfg.exact_rewards else "learned D_hat rewards"
+        f = plots.plot_success_curves(curves, env_steps, out / f"success_far_starts{'_exact' * cfg.exact_rewards}.png",
+                                      f"{which}: greedy success from the {len(starts)} cells >= 3 moves from the "
+                                      f"demo (mean +- std, {cfg.seeds} seeds)")
         rec["figures"].append(f.name)
         table = {}
         for m, c in curves.items():
@@ -197,12 +203,13 @@ def main():
                         "mean_success_over_run": mean_std(c.mean(axis=1)),
                         "final_success": mean_std(c[:, -1]),
                         "final_mean_steps_from_starts": mean_std(steps[cfg.methods.index(m)][:, -1].mean(-1))}
-        rec["parts"]["payoff"] = {"start_cells": [list(c) for c in starts], "table": table,
-                                  "curve_env_steps": env_steps[::10].tolist(),
-                                  "curves_every_10th": {m: np.round(c[:, ::10], 4).tolist() for m, c in curves.items()},
-                                  "wall_s": round(time.time() - t0, 1)}
+        rec["parts"][part] = {"start_cells": [list(c) for c in starts], "table": table,
+                              "curve_env_steps": env_steps[::10].tolist(),
+                              "curves_every_10th": {m: np.round(c[:, ::10], 4).tolist() for m, c in curves.items()},
+                              "wall_s": round(time.time() - t0, 1)}
         print(json.dumps(table, indent=1), flush=True)
-        buffers.append(("far starts", result.state.buffer, cfg.num_envs))
+        if not cfg.exact_rewards:
+            buffers.append(("far starts", result.state.buffer, cfg.num_envs))
         save()
 
     if "hard" in parts:

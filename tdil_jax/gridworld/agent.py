@@ -126,6 +126,9 @@ class AgentConfig:
         multistep_separate: one network per k instead of one network with a head per k
             (the comparison of docs/MULTISTEP.md).
         multistep_hidden_sizes: D^(k)'s hidden layers; empty: `disc_hidden_sizes`.
+        exact_rewards: R_TDIL and R_tot from the exact reachability (D* and D^(k)*) instead
+            of the learned D_hat (which still trains): separates what a reward rewards from
+            how well D learns it.
         methods: the methods a run trains (keys of METHODS).
         seeds: seeds per method.
         seed: the base seed.
@@ -157,6 +160,7 @@ class AgentConfig:
     multistep_weights: tuple[float, ...] = ()
     multistep_separate: bool = False
     multistep_hidden_sizes: tuple[int, ...] = ()
+    exact_rewards: bool = False
     methods: tuple[str, ...] = PAPER_METHODS
     seeds: int = 2
     seed: int = 0
@@ -403,13 +407,20 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
         return state.replace(env_state=env_state, buffer=buf, key=key)
 
     # Rewards ------------------------------------------------------------------------------
+    exact = {k: jnp.asarray(env_lib.reachability_within(grid_cfg, k)[:, np.asarray(expert.next_cell)]
+                            .sum(axis=1), jnp.float32) for k in (1, *ms_ks)}       # R^(k) with D^(k)*, [C]
+
     def tdil_map(td_target_params):
         """R_TDIL of arriving in each cell, [C] (Eq. 7 via `tdil_reward`)."""
+        if cfg.exact_rewards:
+            return exact[1]
         return rewards_lib.tdil_reward(td_logit, td_target_params, all_obs, expert.next_obs,
                                        cfg.reward_path)
 
     def ms_map(ms_target_params, hp):
         """R_tot of arriving in each cell, [C] (R_tot = sum_k w_k R^(k), appendix A5)."""
+        if cfg.exact_rewards:
+            return sum(hp["ms_weights"][i] * exact[k] for i, k in enumerate(ms_ks))
         return rewards_lib.tdil_reward(ms_logit, ms_target_params, all_obs, expert.next_obs, "faithful",
                                        hp["ms_weights"])
 
