@@ -6,13 +6,14 @@ vmapped program, and the measurements. `plots`: the figures. `python -m tdil_jax
 writes them (docs/GRIDWORLD.md).
 """
 
-from tdil_jax.gridworld.agent import (METHODS, AgentConfig, GridTrainer, GridTrainState, RunResult,
-                                      greedy_steps, make_trainer, reward_contrast, select,
-                                      td_ablation, td_accuracy, train_methods)
+from tdil_jax.gridworld.agent import (METHODS, MULTISTEP_METHODS, AgentConfig, GridTrainer, GridTrainState,
+                                      RunResult, greedy_steps, make_trainer, multistep_accuracy,
+                                      reward_contrast, select, td_ablation, td_accuracy, train_methods)
 from tdil_jax.gridworld.env import (ACTIONS, GridConfig, GridState, GridWorld, proximity_sets,
-                                    reachability, shortest_path, transition_table)
+                                    reachability, reachability_within, shortest_path, transition_table)
 
-__all__ = ["ACTIONS", "METHODS", "AgentConfig", "GridConfig", "GridState", "GridTrainState",
-           "GridTrainer", "GridWorld", "RunResult", "greedy_steps", "make_trainer",
-           "proximity_sets", "reachability", "reward_contrast", "select", "shortest_path",
-           "td_ablation", "td_accuracy", "train_methods", "transition_table"]
+__all__ = ["ACTIONS", "METHODS", "MULTISTEP_METHODS", "AgentConfig", "GridConfig", "GridState",
+           "GridTrainState", "GridTrainer", "GridWorld", "RunResult", "greedy_steps", "make_trainer",
+           "multistep_accuracy", "proximity_sets", "reachability", "reachability_within",
+           "reward_contrast", "select", "shortest_path", "td_ablation", "td_accuracy",
+           "train_methods", "transition_table"]

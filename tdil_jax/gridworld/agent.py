@@ -80,11 +80,13 @@ METHODS: dict[str, dict[str, float]] = {
     "tdil":    dict(w_irl=0.0, w_l2=0.0, w_tdil=1.0, bc_weight=0.0, sac_weight=1.0),
     "tdil_bc": dict(w_irl=0.0, w_l2=0.0, w_tdil=1.0, bc_weight=1.0, sac_weight=1.0),
     "l2_bc":   dict(w_irl=0.0, w_l2=1.0, w_tdil=0.0, bc_weight=1.0, sac_weight=1.0),
+}
+# multi-step expert proximity (appendix A5): they need `multistep_ks`
+MULTISTEP_METHODS: dict[str, dict[str, float]] = {
     "tdil_ms":    dict(w_irl=0.0, w_l2=0.0, w_tdil=0.0, w_ms=1.0, bc_weight=0.0, sac_weight=1.0),
     "tdil_ms_bc": dict(w_irl=0.0, w_l2=0.0, w_tdil=0.0, w_ms=1.0, bc_weight=1.0, sac_weight=1.0),
 }
-# the paper's six (the CLI's default); the multi-step ones need `multistep_ks`
-PAPER_METHODS = ("bc", "irl", "l2", "tdil", "tdil_bc", "l2_bc")
+ALL_METHODS = {**METHODS, **MULTISTEP_METHODS}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,7 +131,7 @@ class AgentConfig:
         exact_rewards: R_TDIL and R_tot from the exact reachability (D* and D^(k)*) instead
             of the learned D_hat (which still trains): separates what a reward rewards from
             how well D learns it.
-        methods: the methods a run trains (keys of METHODS).
+        methods: the methods a run trains (keys of METHODS or MULTISTEP_METHODS).
         seeds: seeds per method.
         seed: the base seed.
     """
@@ -161,14 +163,14 @@ class AgentConfig:
     multistep_separate: bool = False
     multistep_hidden_sizes: tuple[int, ...] = ()
     exact_rewards: bool = False
-    methods: tuple[str, ...] = PAPER_METHODS
+    methods: tuple[str, ...] = tuple(METHODS)
     seeds: int = 2
     seed: int = 0
 
     def __post_init__(self):
-        unknown = [m for m in self.methods if m not in METHODS]
+        unknown = [m for m in self.methods if m not in ALL_METHODS]
         if unknown:
-            raise ValueError(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
+            raise ValueError(f"unknown methods {unknown}; known: {', '.join(ALL_METHODS)}")
         if self.iterations % self.chunk_iterations:
             raise ValueError("iterations must be a multiple of chunk_iterations")
         if not 0.0 < self.alpha_pos < 1.0:
@@ -182,7 +184,7 @@ class AgentConfig:
             raise ValueError(f"multistep_ks must be strictly increasing from 1, e.g. (1, 2, 4); got {ks}")
         if self.multistep_weights and len(self.multistep_weights) != len(ks):
             raise ValueError(f"multistep_weights needs one weight per k of {ks}, got {self.multistep_weights}")
-        if not ks and any(METHODS[m].get("w_ms", 0.0) for m in self.methods):
+        if not ks and any(m in MULTISTEP_METHODS for m in self.methods):
             raise ValueError("the tdil_ms methods need multistep_ks, e.g. multistep_ks=(1, 2, 4)")
 
     @property
@@ -294,7 +296,7 @@ def expand(env: GridWorld, tr: Transition) -> Transition:
 
 def method_hparams(cfg: AgentConfig, method: str) -> dict[str, jax.Array]:
     """The dynamic scalars of one method (weights of METHODS plus the coefficients)."""
-    hp = {"w_ms": 0.0, **METHODS[method], "gamma": cfg.gamma, "tau": cfg.tau, "disc_tau": cfg.disc_tau,
+    hp = {"w_ms": 0.0, **ALL_METHODS[method], "gamma": cfg.gamma, "tau": cfg.tau, "disc_tau": cfg.disc_tau,
           "alpha_pos": cfg.alpha_pos}
     hp = {k: jnp.float32(v) for k, v in hp.items()}
     if cfg.multistep_ks:
