@@ -25,12 +25,12 @@ import jax
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax.checkpoint import write_json  # noqa: E402
 from tdil_jax.cli import main_guard  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
+from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.expert import package_versions  # noqa: E402
+from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.sweep import run_sweep  # noqa: E402
-from tdil_jax.train import load_demo  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from baselines_table import normalized_table  # noqa: E402
@@ -63,7 +63,7 @@ def run(args) -> int:
            "seeds": args.seeds, "env_steps": args.steps, "programs": {}}
     env_and_demo = None
     for i, (name, cfg) in enumerate(cfgs.items()):
-        env_and_demo = env_and_demo or load_demo(cfg)
+        env_and_demo = env_and_demo or load_for(cfg)
         t0 = time.time()
         res = run_sweep(cfg, Path(args.runs_dir) / f"program{i}", seeds=args.seeds, quiet=True,
                         env_and_demo=env_and_demo)
