@@ -17,7 +17,7 @@ class UsageError(ValueError):
 
 def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> None:
     p.add_argument("--env", default=None, help=f"environment (default {default_env}; hopper, halfcheetah, ant, "
-                   f"humanoid, walker2d, point, ...)")
+                   f"humanoid, walker2d, door, point, ...)")
     p.set_defaults(default_env=default_env)
     p.add_argument("--steps", type=int, default=None, help="total environment steps (default: the preset's)")
     p.add_argument("--seed", type=int, default=None, help="root seed")
@@ -103,12 +103,13 @@ def check_writable(out: Path) -> None:
 def main_guard(fn: Callable[[], int | None], debug: bool) -> int:
     """Runs `fn`, turning the product's own errors into one line on stderr and exit code 2."""
     from tdil_jax.demos import DemoError
-    from tdil_jax.envs import UnknownEnvError
+    from tdil_jax.envs import EnvUnavailableError, UnknownEnvError
     from tdil_jax.loop import RunDirError
 
     try:
         return fn() or 0
-    except (ConfigError, UnknownEnvError, DemoError, UsageError, RunDirError, FloatingPointError) as e:
+    except (ConfigError, UnknownEnvError, EnvUnavailableError, DemoError, UsageError, RunDirError,
+            FloatingPointError) as e:
         if debug:
             raise
         print(f"error: {e}", file=sys.stderr)

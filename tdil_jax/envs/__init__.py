@@ -2,7 +2,9 @@
 
 MuJoCo tasks come from `brax.envs.get_environment(name, backend="mjx")`; hopper and walker2d
 train and evaluate without unhealthy termination, ant and humanoid terminate when unhealthy.
-Cheap probe environments with known answers share the registry for tests.
+`door` is Gymnasium-Robotics' AdroitHandDoor-v1 on MJX (tdil_jax.envs.door; its model files
+come from the optional extra `tdil_jax[adroit]`). Cheap probe environments with known answers
+share the registry for tests.
 """
 
 from __future__ import annotations
@@ -10,7 +12,8 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from tdil_jax.envs.batched import BatchedEnv, EnvState
-from tdil_jax.envs import probe
+from tdil_jax.envs import door, probe
+from tdil_jax.envs.door import EnvUnavailableError
 
 MJX_ENVS: dict[str, dict[str, Any]] = {
     "hopper": {"terminate_when_unhealthy": False},
@@ -19,13 +22,15 @@ MJX_ENVS: dict[str, dict[str, Any]] = {
     "ant": {"terminate_when_unhealthy": True},
     "humanoid": {"terminate_when_unhealthy": True},
 }
+# environments of this package's own, built by a factory (no settings)
+OWN_ENVS: dict[str, Callable[[], Any]] = {"door": door.AdroitDoor}
 PROBE_ENVS: dict[str, Callable[[], Any]] = {
     "point": probe.PointMass,
     "probe_const": probe.ProbeConst,
     "probe_discount": probe.ProbeDiscount,
     "probe_action": probe.ProbeAction,
 }
-KNOWN_ENVS: tuple[str, ...] = tuple(MJX_ENVS) + tuple(PROBE_ENVS)
+KNOWN_ENVS: tuple[str, ...] = tuple(MJX_ENVS) + tuple(OWN_ENVS) + tuple(PROBE_ENVS)
 
 
 class UnknownEnvError(ValueError):
@@ -43,6 +48,8 @@ def make_env(name: str):
     _check(name)
     if name in PROBE_ENVS:
         return PROBE_ENVS[name]()
+    if name in OWN_ENVS:
+        return OWN_ENVS[name]()
     from brax import envs as brax_envs
 
     return brax_envs.get_environment(name, backend="mjx", **MJX_ENVS[name])
@@ -53,4 +60,5 @@ def _check(name: str) -> None:
         raise UnknownEnvError(f"unknown environment {name!r}; known: {', '.join(KNOWN_ENVS)}")
 
 
-__all__ = ["BatchedEnv", "EnvState", "KNOWN_ENVS", "UnknownEnvError", "env_kwargs", "make_env"]
+__all__ = ["BatchedEnv", "EnvState", "EnvUnavailableError", "KNOWN_ENVS", "UnknownEnvError", "env_kwargs",
+           "make_env"]
