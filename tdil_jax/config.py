@@ -49,6 +49,9 @@ class Config:
     eval_every: int = _f(10_000, "environment steps between evaluations (multiple of chunk_env_steps)",
                          static=True)
     eval_episodes: int = _f(10, "deterministic evaluation episodes (run in parallel)", static=True)
+    eval_random_steps: int = _f(
+        0, "uniform random actions at the start of each evaluation episode (the paper's Adroit "
+        "protocol: 5)", static=True)
     episode_length: int = _f(1000, "steps before an episode is truncated", static=True)
     warmup_steps: int = _f(2000, "environment steps from the untrained stochastic policy before updates",
                            static=True)
@@ -163,6 +166,9 @@ def _validate(c: Config) -> None:
              "must be a positive integer")
     need(isinstance(c.preset, str) and c.preset != "", "preset", "must be a non-empty name")
     need(isinstance(c.warmup_steps, int) and c.warmup_steps >= 0, "warmup_steps", "must be >= 0")
+    need(isinstance(c.eval_random_steps, int) and not isinstance(c.eval_random_steps, bool)
+         and 0 <= c.eval_random_steps < c.episode_length, "eval_random_steps",
+         f"must be an integer in [0, episode_length) = [0, {c.episode_length})")
     for f in dataclasses.fields(c):  # NaN / inf never make sense (and would crash the checks below)
         v = getattr(c, f.name)
         if isinstance(v, float) or f.type in (float, "float"):
@@ -248,6 +254,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "halfcheetah": dict(_GPU, total_env_steps=3_000_000),
     "ant": dict(_GPU, total_env_steps=3_000_000),
     "humanoid": dict(_GPU, total_env_steps=5_000_000),
+    # AdroitHandDoor-v1 as the paper runs it: 200-step episodes, up to 1M steps, evaluation
+    # episodes that start with five random-action steps (success rate beside the return)
+    "door": dict(_GPU, total_env_steps=1_000_000, episode_length=200, eval_random_steps=5),
     # cheap environments for tests and demos of the code path
     "point": dict(episode_length=50, total_env_steps=20_000, chunk_env_steps=1000, eval_every=5000,
                   warmup_steps=500, hidden_sizes=(64, 64), disc_hidden_sizes=(64, 64),

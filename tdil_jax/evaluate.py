@@ -3,6 +3,9 @@
     python -m tdil_jax.evaluate runs/hopper-tdil+bc-seed0                   # last policy
     python -m tdil_jax.evaluate RUN_DIR --which blind --episodes 20
     python -m tdil_jax.evaluate RUN_DIR --which oracle --video hopper.mp4   # MUJOCO_GL=egl
+
+Episodes start with the run's `eval_random_steps` random actions (door: 5, as the paper
+evaluates); envs with a success signal also report the success rate.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from tdil_jax.checkpoint import Checkpointer
 from tdil_jax.config import VARIANTS
 from tdil_jax.envs import BatchedEnv, make_env
 from tdil_jax.io import write_json
-from tdil_jax.metrics import BLIND_KEY, eval_row
+from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.networks import PairDiscriminator
 from tdil_jax.rollout import make_evaluator, rollout_sim_states
 from tdil_jax.sac import SAC
@@ -85,7 +88,7 @@ def _main(args) -> int:
         score_params = (params["disc"], jnp.asarray(demo.next_obs), tdil.weights(tdil.hparams()))
         expert_score = float(tdil.score(score_params, score_params[1]).sum())
     evaluate = jax.jit(make_evaluator(env, args.episodes, cfg.episode_length, sac.act_deterministic,
-                                      score_fn=score_fn))
+                                      score_fn=score_fn, random_steps=cfg.eval_random_steps))
     ev = jax.device_get(evaluate(params["actor"], jax.random.PRNGKey(args.seed), score_params))
     if expert_score is not None:
         ev["expert_score"] = expert_score
@@ -94,7 +97,12 @@ def _main(args) -> int:
     result = {"run_dir": str(run), "which": args.which, "env_steps": step, "episodes": args.episodes,
               "seed": args.seed, "returns": rets.tolist(), "mean_return": row["eval/return"],
               "std_return": row["eval/return_std"]}
-    print(f"{cfg.env} {args.which} policy (env step {step}): return {rets.mean():.1f} ± {rets.std():.1f} "
+    succ = ""
+    if SUCCESS_KEY in row:
+        result["successes"] = (np.asarray(ev["success"]) > 0).tolist()
+        result["success_rate"] = row[SUCCESS_KEY]
+        succ = f", success rate {row[SUCCESS_KEY]:.2f}"
+    print(f"{cfg.env} {args.which} policy (env step {step}): return {rets.mean():.1f} ± {rets.std():.1f}{succ} "
           f"over {args.episodes} episodes")
     print("returns: " + " ".join(f"{r:.1f}" for r in rets))
     if expert_score:

@@ -64,8 +64,8 @@ def _main(args) -> int:
         out = Path(args.out or f"runs/{cfg.env}-expert-seed{cfg.seed}")
     if args.collect < 0:
         raise cli.UsageError("--collect must be >= 0")
+    trainer = make_sac_trainer(cfg)  # builds the env: a missing optional one is refused here
     cli.check_writable(out)
-    trainer = make_sac_trainer(cfg)
     print(f"expert: SAC on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs, "
           f"{cfg.updates_per_iteration} updates/iteration -> {out}", file=sys.stderr)
     res = loop.run(trainer, out, resume=bool(args.resume), quiet=args.quiet,
@@ -75,8 +75,13 @@ def _main(args) -> int:
                "final_eval_return": sel["last_return"], "best_eval_return": sel["oracle_return"],
                "best_env_steps": sel["oracle_env_steps"], "device": str(jax.devices()[0].device_kind),
                "preset": cfg.preset, "config": cfg.to_dict()}
+    if "last_success_rate" in sel:  # envs with a success signal (door)
+        summary.update(final_eval_success_rate=sel["last_success_rate"],
+                       best_eval_success_rate=sel["oracle_success_rate"])
     write_json(out / "summary.json", summary)
-    print(f"expert: final eval return {summary['final_eval_return']:.1f} after "
+    succ = ("" if "final_eval_success_rate" not in summary
+            else f", success rate {summary['final_eval_success_rate']:.2f}")
+    print(f"expert: final eval return {summary['final_eval_return']:.1f}{succ} after "
           f"{summary['env_steps']:,} env steps ({res.wall_clock_s:.0f} s)", file=sys.stderr)
     if args.collect:
         # the demo comes from the best-evaluated policy of the run, not necessarily the last
@@ -86,6 +91,8 @@ def _main(args) -> int:
         meta = {"env": cfg.env, "env_kwargs": env_kwargs(cfg.env), "episode_length": cfg.episode_length,
                 "expert_algo": "sac (tdil_jax.expert)", "expert_env_steps": summary["best_env_steps"],
                 "expert_eval_return": summary["best_eval_return"],
+                **({"expert_eval_success_rate": summary["best_eval_success_rate"]}
+                   if "best_eval_success_rate" in summary else {}),
                 "expert_wall_clock_s": res.wall_clock_s, "device": summary["device"],
                 "config": cfg.to_dict(), "versions": package_versions()}
         demo_path = Path(args.demo_out or out / f"demo_{cfg.env}.npz")

@@ -29,7 +29,7 @@ from tdil_jax import buffer as buffer_lib
 from tdil_jax.checkpoint import Checkpointer
 from tdil_jax.io import write_json
 from tdil_jax.logger import MetricsLogger, Progress
-from tdil_jax.metrics import BLIND_KEY, eval_row
+from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.plots import plot_curves
 
 FORMAT_VERSION = 1
@@ -153,6 +153,8 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
                 _select(selection, row, state, best)
                 write_json(sel_path, selection)
                 postfix["ret"] = row["eval/return"]
+                if SUCCESS_KEY in row:
+                    postfix["succ"] = row[SUCCESS_KEY]
                 if BLIND_KEY in row:
                     postfix["rel"] = row[BLIND_KEY]
             for k_short, k in (("pos", "td/acc_pos"), ("easy", "td/acc_easy"), ("hard", "td/acc_hard")):
@@ -169,8 +171,8 @@ def run(trainer, out_dir: str | Path, *, resume: bool = False, quiet: bool = Fal
     wall = time.time() - t_start
     rows = [r for r in _read_rows(out) if "eval/return" in r]
     if rows:
-        plot_curves(rows, out / "learning_curve.png", x="env_steps", ys=plot_keys, title=f"{cfg.env}",
-                    reference=references)
+        plot_curves(rows, out / "learning_curve.png", x="env_steps", ys=(*plot_keys, SUCCESS_KEY),
+                    title=f"{cfg.env}", reference=references)
     for m in (ckpt, policies, *best.values()):
         m.close()
     return RunResult(state=state, history=history, out_dir=out, wall_clock_s=wall, compile_s=compile_s,
@@ -190,9 +192,14 @@ def _select(selection: dict, row: dict, state, best: dict) -> None:
             continue
         if kind not in selection or v > selection[kind]["value"]:
             best[kind].save(row["env_steps"], selected_params(state))
-            selection[kind] = {"value": v, "env_steps": row["env_steps"], "eval/return": row["eval/return"]}
+            selection[kind] = {"value": v, "env_steps": row["env_steps"], **_scores(row)}
     best["last"].save(row["env_steps"], selected_params(state))
-    selection["last"] = {"env_steps": row["env_steps"], "eval/return": row["eval/return"]}
+    selection["last"] = {"env_steps": row["env_steps"], **_scores(row)}
+
+
+def _scores(row: dict) -> dict:
+    """What a selected model is remembered by: its return, and its success rate where there is one."""
+    return {k: row[k] for k in ("eval/return", SUCCESS_KEY) if k in row}
 
 
 def decrease_ratio(blind, oracle):
@@ -201,14 +208,19 @@ def decrease_ratio(blind, oracle):
 
 
 def summary_returns(selection: dict) -> dict:
-    """Last / oracle / blind returns and the blind-selection decrease ratio (blind - oracle) / oracle."""
+    """Last / oracle / blind returns and the blind-selection decrease ratio (blind - oracle) / oracle;
+    for envs with a success signal also the success rates of those models (`*_success_rate`)."""
     last = selection.get("last", {}).get("eval/return")
     oracle = selection.get("oracle", {}).get("eval/return")
     blind = selection.get("blind", {}).get("eval/return")
-    return {"last_return": last, "oracle_return": oracle, "blind_return": blind,
-            "oracle_env_steps": selection.get("oracle", {}).get("env_steps"),
-            "blind_env_steps": selection.get("blind", {}).get("env_steps"),
-            "blind_decrease_ratio": decrease_ratio(blind, oracle)}
+    out = {"last_return": last, "oracle_return": oracle, "blind_return": blind,
+           "oracle_env_steps": selection.get("oracle", {}).get("env_steps"),
+           "blind_env_steps": selection.get("blind", {}).get("env_steps"),
+           "blind_decrease_ratio": decrease_ratio(blind, oracle)}
+    if any(SUCCESS_KEY in v for v in selection.values() if isinstance(v, dict)):
+        for k in ("last", "oracle", "blind"):
+            out[f"{k}_success_rate"] = selection.get(k, {}).get(SUCCESS_KEY)
+    return out
 
 
 @jax.jit

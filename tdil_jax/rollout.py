@@ -18,7 +18,7 @@ def sim_state(inner) -> tuple[jax.Array, jax.Array]:
     ps = inner.pipeline_state
     if isinstance(ps, tuple):
         return ps
-    return ps.q, ps.qd
+    return ps.qpos, ps.qvel  # brax's MJX pipeline state is an mjx.Data too (its q, qd are these)
 
 
 def make_env_step(benv: BatchedEnv, act_fn, on_transition: Optional[Callable] = None):
@@ -57,12 +57,19 @@ def make_prefill(env_step, iterations: int):
     return prefill
 
 
+RANDOM_ACTIONS = 0x4A4D  # fold_in tag of the evaluation's random-action stream
+
+
 def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
-                   score_fn: Optional[Callable] = None):
+                   score_fn: Optional[Callable] = None, random_steps: int = 0):
     """Deterministic evaluation: `episodes` episodes in parallel, each up to `episode_length`.
 
     `policy_fn(actor_params, obs) -> action`. `score_fn(score_params, next_obs [E, obs]) -> [E]`
-    if given is summed along each episode (for the blind-selection relative reward).
+    if given is summed along each episode (for the blind-selection relative reward). The
+    first `random_steps` steps of every episode take uniform random actions in [-1, 1] (the
+    paper's Adroit protocol: 5), drawn from a stream of their own so the resets are those of
+    `random_steps=0`. An env that reports a per-step `state.metrics["success"]` also gets
+    `success` [E]: 1 where an episode succeeded at any of its steps.
     Returns evaluate(actor_params, key, score_params=None) -> dict of [E] arrays.
     """
     reset = jax.vmap(env.reset)
@@ -71,20 +78,32 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
     def evaluate(actor_params, key, score_params=None):
         state = reset(jax.random.split(key, episodes))
         zeros = jnp.zeros((episodes,))
+        has_success = "success" in state.metrics  # static: the env's metrics are a fixed dict
+        if random_steps:
+            shape = (random_steps, episodes, env.action_size)
+            noise = jax.random.uniform(jax.random.fold_in(key, RANDOM_ACTIONS), shape, minval=-1.0, maxval=1.0)
 
-        def body(carry, _):
-            state, alive, ret, score, length = carry
-            nxt = step(state, policy_fn(actor_params, state.obs))
+        def body(carry, t):
+            state, alive, ret, score, length, success = carry
+            action = policy_fn(actor_params, state.obs)
+            if random_steps:
+                action = jnp.where(t < random_steps, noise[jnp.minimum(t, random_steps - 1)], action)
+            nxt = step(state, action)
             ret = ret + alive * nxt.reward
             if score_fn is not None:
                 score = score + alive * score_fn(score_params, nxt.obs)
+            if has_success:
+                success = jnp.maximum(success, alive * nxt.metrics["success"])
             length = length + alive
             alive = alive * (1.0 - (nxt.done > 0.5))
-            return (nxt, alive, ret, score, length), None
+            return (nxt, alive, ret, score, length, success), None
 
-        carry = (state, jnp.ones((episodes,)), zeros, zeros, zeros)
-        (_, _, ret, score, length), _ = jax.lax.scan(body, carry, None, length=episode_length)
-        return {"return": ret, "length": length, "score": score}
+        carry = (state, jnp.ones((episodes,)), zeros, zeros, zeros, zeros)
+        (_, _, ret, score, length, success), _ = jax.lax.scan(body, carry, jnp.arange(episode_length))
+        out = {"return": ret, "length": length, "score": score}
+        if has_success:
+            out["success"] = success
+        return out
 
     return evaluate
 

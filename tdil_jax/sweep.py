@@ -33,6 +33,7 @@ import numpy as np
 
 from tdil_jax.config import Config, ConfigError
 from tdil_jax.trainer import iterations_done
+from tdil_jax.metrics import SUCCESS_KEY
 
 # config field -> key in state.hparams
 HPARAM_FIELDS = {"gamma": "gamma", "tau": "tau", "disc_tau": "disc_tau", "alpha_pos": "alpha_pos",
@@ -285,6 +286,8 @@ def run_returns(rows: list[dict], demo_return: float, blind_key: str = "eval/rel
     for k in ("final", "oracle", "blind"):
         v = out[f"{k}_return"]
         out[f"{k}_normalized"] = None if v is None else v / demo_return
+    if SUCCESS_KEY in ev[-1]:  # envs with a success signal (door)
+        out["final_success_rate"] = ev[-1][SUCCESS_KEY]
     return out
 
 
@@ -310,6 +313,8 @@ def summarize(rows: list[dict], runs: list[dict], demo_return: float, field: Opt
         entry = {"field": field, "value": value, "runs": [r["run"] for r in rs]}
         for k in ("final", "oracle", "blind"):
             entry[f"{k}_normalized"] = _mean_std([r.get(f"{k}_normalized") for r in rs])
+        if any("final_success_rate" in r for r in rs):
+            entry["final_success_rate"] = _mean_std([r.get("final_success_rate") for r in rs])
         table.append(entry)
     return table
 
@@ -454,7 +459,7 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
     write_json(out / "results.json", results)
     if ev_rows:
         plot_curves(ev_rows, out / "learning_curve.png", x="env_steps",
-                    ys=("eval/normalized_return", "eval/relative_reward"),
+                    ys=("eval/normalized_return", "eval/relative_reward", SUCCESS_KEY),
                     title=f"{cfg.env}: {R} runs" + ("" if field is None else f", sweep over {field}"),
                     reference={"eval/normalized_return": 1.0})
         if field is not None and len(values) > 1:  # one figure per value: its seeds and their mean
@@ -462,7 +467,7 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
                 ids = {run["run"] for run in runs if run["value"] == v}
                 mine = [r for r in ev_rows if r["seed"] in ids]
                 plot_curves(mine, out / f"learning_curve_{field}={format_value(v, '_')}.png", x="env_steps",
-                            ys=("eval/normalized_return", "eval/relative_reward"),
+                            ys=("eval/normalized_return", "eval/relative_reward", SUCCESS_KEY),
                             title=f"{cfg.env}: {field}={format_value(v)}, {seeds} seeds",
                             reference={"eval/normalized_return": 1.0})
     text = format_table(table, field)

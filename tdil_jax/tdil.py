@@ -220,7 +220,7 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         return (sac_state, t, buf, hp), m
 
     evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic,
-                               score_fn=tdil.score)
+                               score_fn=tdil.score, random_steps=cfg.eval_random_steps)
 
     def evaluate(state: TrainState, key):
         t = state.extra

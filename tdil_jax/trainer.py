@@ -132,7 +132,8 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
         return init_base(cfg, benv, sac, k_base, extra_hparams=extra_hparams, extra=init_extra(k_extra))
 
     if evaluate is None:
-        evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic)
+        evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic,
+                                   random_steps=cfg.eval_random_steps)
 
         def evaluate(state: TrainState, key):
             return evaluator(state.sac.actor_params, key)

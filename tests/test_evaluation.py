@@ -1,0 +1,100 @@
+"""Evaluation as the paper runs it on Adroit, for any env: random-action steps at the start of
+each episode and a success rate where the env reports `state.metrics["success"]`."""
+
+from types import SimpleNamespace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tdil_jax import loop
+from tdil_jax.config import make_config
+from tdil_jax.envs import probe
+from tdil_jax.metrics import SUCCESS_KEY
+from tdil_jax.rollout import make_evaluator
+
+GOAL = jnp.asarray(probe.PointMass.goal)
+
+
+class Flagged(probe.PointMass):
+    """PointMass whose reward is 1 for a non-zero action (it counts them) and whose per-step
+    success is "within 0.2 of the goal"."""
+
+    def reset(self, rng):
+        return super().reset(rng).replace(metrics={"success": jnp.zeros(())})
+
+    def step(self, state, action):
+        s = super().step(state, action)
+        near = jnp.linalg.norm(s.obs - GOAL) < 0.2
+        return s.replace(reward=jnp.any(action != 0).astype(jnp.float32),
+                         metrics={"success": near.astype(jnp.float32)})
+
+
+def still(params, obs):
+    return jnp.zeros_like(obs)
+
+
+def seek(params, obs):
+    return jnp.clip((GOAL - obs) * 5.0, -1.0, 1.0)
+
+
+@pytest.mark.parametrize("random_steps", [0, 3])
+def test_random_steps_take_random_actions_then_the_policy(random_steps):
+    ev = jax.jit(make_evaluator(Flagged(), 4, 10, still, random_steps=random_steps))(None, jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(ev["return"], random_steps)  # only the random steps act
+    np.testing.assert_array_equal(ev["success"], 0.0)
+
+
+def test_success_is_any_step_of_the_episode():
+    ev = jax.jit(make_evaluator(Flagged(), 4, 40, seek, random_steps=5))(None, jax.random.PRNGKey(1))
+    np.testing.assert_array_equal(ev["success"], 1.0)
+    # 8 steps at 0.1 per axis cannot reach within 0.2 of the goal from [-1, 0]^2
+    ev = jax.jit(make_evaluator(Flagged(), 4, 8, seek))(None, jax.random.PRNGKey(1))
+    np.testing.assert_array_equal(ev["success"], 0.0)
+
+
+def test_without_random_steps_or_success_evaluation_is_unchanged():
+    """Envs without a success signal get the same keys as before, and random_steps=0 the same
+    episodes as a step-by-step rollout from reset(split(key, E)) (the reset stream is untouched)."""
+    env, key, E, T = probe.PointMass(), jax.random.PRNGKey(2), 3, 6
+    ev = jax.jit(make_evaluator(env, E, T, seek))(None, key)
+    assert set(ev) == {"return", "length", "score"}
+    for i, k in enumerate(jax.random.split(key, E)):
+        s, ret = env.reset(k), 0.0
+        for _ in range(T):
+            s = env.step(s, seek(None, s.obs))
+            ret += float(s.reward)
+        np.testing.assert_allclose(ev["return"][i], ret, rtol=1e-5)
+
+
+class _Saver:
+    def __init__(self):
+        self.saved = []
+
+    def save(self, step, params):
+        self.saved.append(step)
+
+
+def test_success_rate_is_logged_selected_and_summarised():
+    cfg = make_config("point")
+    state = SimpleNamespace(sac=SimpleNamespace(actor_params={}), extra=None)
+    evs = [{"return": np.array([1.0, 3.0]), "length": np.array([5.0, 5.0]), "success": np.array([0.0, 1.0])},
+           {"return": np.array([4.0, 4.0]), "length": np.array([5.0, 5.0]), "success": np.array([1.0, 1.0])},
+           {"return": np.array([2.0, 2.0]), "length": np.array([5.0, 5.0]), "success": np.array([0.0, 0.0])}]
+    selection, best = {}, {k: _Saver() for k in ("oracle", "blind", "last")}
+    for i, ev in enumerate(evs):
+        trainer = SimpleNamespace(cfg=cfg, evaluate=lambda s, k, ev=ev: ev)
+        row = {"env_steps": 100 * (i + 1), **loop._evaluate(trainer, state, 100 * (i + 1), None)}
+        loop._select(selection, row, state, best)
+    assert row[SUCCESS_KEY] == 0.0
+    s = loop.summary_returns(selection)
+    assert (s["last_return"], s["last_success_rate"]) == (2.0, 0.0)
+    assert (s["oracle_return"], s["oracle_success_rate"], s["oracle_env_steps"]) == (4.0, 1.0, 200)
+    assert s["blind_success_rate"] is None
+    # an env without success: no success keys anywhere
+    trainer = SimpleNamespace(cfg=cfg, evaluate=lambda s, k: {"return": np.ones(2), "length": np.ones(2)})
+    row = {"env_steps": 1, **loop._evaluate(trainer, state, 1, None)}
+    selection = {}
+    loop._select(selection, row, state, best)
+    assert SUCCESS_KEY not in row and not any("success" in k for k in loop.summary_returns(selection))
