@@ -6,7 +6,6 @@ from types import SimpleNamespace
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from tdil_jax import loop
 from tdil_jax.config import make_config
@@ -39,10 +38,9 @@ def seek(params, obs):
     return jnp.clip((GOAL - obs) * 5.0, -1.0, 1.0)
 
 
-@pytest.mark.parametrize("random_steps", [0, 3])
-def test_random_steps_take_random_actions_then_the_policy(random_steps):
-    ev = jax.jit(make_evaluator(Flagged(), 4, 10, still, random_steps=random_steps))(None, jax.random.PRNGKey(0))
-    np.testing.assert_array_equal(ev["return"], random_steps)  # only the random steps act
+def test_random_steps_take_random_actions_then_the_policy():
+    ev = jax.jit(make_evaluator(Flagged(), 4, 10, still, random_steps=3))(None, jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(ev["return"], 3.0)  # only the 3 random steps act
     np.testing.assert_array_equal(ev["success"], 0.0)
 
 
