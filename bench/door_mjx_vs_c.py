@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax.checkpoint import write_json  # noqa: E402
+from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.envs import make_env  # noqa: E402
 from tdil_jax.envs import door as door_lib  # noqa: E402
 from tdil_jax.expert import package_versions  # noqa: E402

@@ -6,7 +6,8 @@ The estimate is SPEC's cost model, priced on this machine: the FLOPs of one grad
 relabel when `relabel_every` > 0) divided by rates measured here in about a second: a
 jitted forward+backward of an MLP of the run's sizes, and the run's reward path on a block
 of (s', s_e) pairs. Physics and compile are left out (both small next to the learning on
-MJX tasks at these sizes); the progress bar's ETA, measured chunk by chunk, is the real one.
+the locomotion tasks at these sizes; for the envs in PHYSICS_BOUND, whose physics dominates,
+the note says that instead); the progress bar's ETA, measured chunk by chunk, is the real one.
 """
 
 from __future__ import annotations
@@ -124,6 +125,12 @@ def fmt_duration(s: float) -> str:
     return f"{s / 86400:.0f} days"
 
 
+# envs whose MJX physics, not the learning, sets the cost on a CPU: the note says so instead
+# of pricing the learning (the cost model leaves physics out)
+PHYSICS_BOUND = {"door": "3-7 env-steps/s for 1-16 envs on the 2-core development CPU, "
+                         "bench/results/door_cpu; docs/DOOR.md"}
+
+
 def is_mjx_task(env: str) -> bool:
     from tdil_jax.envs import PROBE_ENVS
 
@@ -135,6 +142,10 @@ def cpu_note(cfg: Config, obs_size: int, action_size: int, expert_next_obs, *, c
     """The one-line CPU note, or None on an accelerator or for the cheap test envs."""
     if (backend or jax.default_backend()) != "cpu" or not is_mjx_task(cfg.env):
         return None
+    if cfg.env in PHYSICS_BOUND:
+        return (f"note: no GPU here, this is a CPU run: {cfg.env}'s MJX physics alone is slow on a CPU "
+                f"({PHYSICS_BOUND[cfg.env]}), so {cfg.total_env_steps:,} env steps are a GPU's work. "
+                f"Carrying on.")
     n = int(expert_next_obs.shape[0]) if cfg.algo == "tdil" else 0
     rates = measured_rates(cfg, obs_size, expert_next_obs if n else jnp.zeros((1, obs_size)))
     est = estimate_seconds(cfg, obs_size, action_size, n, rates)

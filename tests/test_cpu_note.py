@@ -44,6 +44,13 @@ def test_note_only_for_mjx_tasks_on_cpu():
     assert any(u in note for u in (" min", " h ", " days", " s "))
 
 
+def test_physics_bound_env_gets_no_learning_estimate():
+    """The door's physics, which the cost model leaves out, dominates on a CPU: the note says so."""
+    note = cpu_note.cpu_note(make_config("door"), 39, 28, EXPERT[:, :1].repeat(39, 1))
+    assert note.startswith("note: no GPU here") and "door" in note and "physics" in note
+    assert "short look" not in note
+
+
 def test_train_cli_prints_the_note_before_training(tmp_path):
     """From a fresh process, the hopper command says so within two minutes (here: before compile)."""
     env = {**os.environ, "MUJOCO_GL": "disable"}
