@@ -3,6 +3,8 @@ episodes and demo collection. Pure functions built by factories over static thin
 
 from __future__ import annotations
 
+import functools
+
 from typing import Callable, Optional
 
 import jax
@@ -147,7 +149,13 @@ def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int) ->
 def replay(env, qpos, qvel, actions):
     """Re-simulates a recorded episode from its initial simulator state with its actions.
 
-    Returns (next_obs [T, obs], reward [T]) for comparison with the recorded ones."""
+    Returns (next_obs [T, obs], reward [T]) for comparison with the recorded ones. The jitted
+    replay is kept per env, so the episodes of one demo compile once."""
+    return _replay_fn(env)(jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(actions))
+
+
+@functools.lru_cache(maxsize=8)
+def _replay_fn(env):
     def run(qpos, qvel, actions):
         state = env.reset(jax.random.PRNGKey(0))
         state = state.replace(pipeline_state=env.pipeline_init(qpos, qvel))
@@ -158,7 +166,7 @@ def replay(env, qpos, qvel, actions):
 
         return jax.lax.scan(body, state, actions)[1]
 
-    return jax.jit(run)(jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(actions))
+    return jax.jit(run)
 
 
 def rollout_sim_states(env, policy_fn, actor_params, key, episode_length: int):
