@@ -67,6 +67,7 @@ from tdil_jax import rewards as rewards_lib
 from tdil_jax.gridworld import env as env_lib
 from tdil_jax.gridworld.env import (NUM_ACTIONS, GridConfig, GridState, GridWorld, proximity_sets,
                                     reachability)
+from tdil_jax.gridworld.losses import make_losses
 from tdil_jax.networks import PairDiscriminator
 from tdil_jax.config import default_multistep_weights
 from tdil_jax.sac import SACState, adam, grad_step
@@ -357,7 +358,7 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
     n_expert = expert.obs.shape[0]
     tdil_scale = 1.0 / n_expert if cfg.normalize_rewards else 1.0
     l2_scale = 1.0 / float(jnp.max(jnp.abs(l2_map))) if cfg.normalize_rewards else 1.0
-    target_entropy = cfg.target_entropy_ratio * np.log(NUM_ACTIONS)
+    losses = make_losses(actor, critic, cfg.target_entropy_ratio * np.log(NUM_ACTIONS))
     B, E = cfg.batch_size, cfg.num_envs
 
     td_logit = lambda p, x, y: td.apply(p, x, y)
@@ -433,33 +434,6 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
              + hp["w_tdil"] * tdil_scale * r_tdil_map[nxt])
         return r if r_ms_map is None else r + hp["w_ms"] * tdil_scale * r_ms_map[nxt]
 
-    # Losses -------------------------------------------------------------------------------
-    def critic_loss(critic_params, sac: SACState, obs, action, rew, next_obs, hp):
-        logits_next = actor.apply(sac.actor_params, next_obs)                  # [B, 4]
-        pi_next, logp_next = jax.nn.softmax(logits_next), jax.nn.log_softmax(logits_next)
-        q_next = jnp.min(critic.apply(sac.target_critic_params, next_obs), axis=-2)  # [B, 4]
-        alpha = jnp.exp(sac.log_alpha)
-        v_next = jnp.sum(pi_next * (q_next - alpha * logp_next), axis=-1)
-        y = jax.lax.stop_gradient(rew + hp["gamma"] * v_next)                  # [B]
-        q = jnp.sum(critic.apply(critic_params, obs) * action[:, None, :], axis=-1)  # [B, 2]
-        loss = 0.5 * jnp.sum(jnp.mean((q - y[:, None]) ** 2, axis=0))
-        return loss, {"q": jnp.mean(q)}
-
-    def actor_loss(actor_params, sac: SACState, obs, expert_obs, expert_action, hp):
-        logits = actor.apply(actor_params, obs)
-        pi, logp = jax.nn.softmax(logits), jax.nn.log_softmax(logits)
-        q = jax.lax.stop_gradient(jnp.min(critic.apply(sac.critic_params, obs), axis=-2))
-        alpha = jnp.exp(sac.log_alpha)
-        l_sac = jnp.mean(jnp.sum(pi * (alpha * logp - q), axis=-1))
-        entropy = jnp.mean(-jnp.sum(pi * logp, axis=-1))
-        l_bc = -jnp.mean(jnp.sum(jax.nn.log_softmax(actor.apply(actor_params, expert_obs))
-                                 * expert_action, axis=-1))
-        loss = hp["sac_weight"] * l_sac + hp["bc_weight"] * l_bc
-        return loss, {"entropy": entropy, "bc_ce": l_bc}
-
-    def alpha_loss(log_alpha, entropy):
-        return log_alpha * jax.lax.stop_gradient(entropy - target_entropy), {}
-
     # One iteration ------------------------------------------------------------------------
     def train_step(state: GridTrainState, _):
         (key, k_env, k_td, k_gail_agent, k_gail_expert, k_agent, k_expert,
@@ -516,19 +490,23 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
         r_expert = reward(hp, disc, r_map, e_obs, e_act, e_next, r_ms)            # [B]
 
         # 5. critic on the agent batch, then on the expert batch
-        c_params, c_opt, c_loss, m_c = grad_step(critic_loss, sac.critic_params, sac.critic_opt_state,
-                                                 opt, sac, ab.obs, ab.action, r_agent, ab.next_obs, hp)
+        alpha = jnp.exp(sac.log_alpha)
+        c_params, c_opt, c_loss, m_c = grad_step(
+            losses.critic_loss, sac.critic_params, sac.critic_opt_state, opt, sac.target_critic_params,
+            sac.actor_params, alpha, ab.obs, ab.action, r_agent, ab.next_obs, hp["gamma"])
         sac = sac.replace(critic_params=c_params, critic_opt_state=c_opt)
         if cfg.expert_critic_step:
-            c_params, c_opt, _, _ = grad_step(critic_loss, sac.critic_params, sac.critic_opt_state,
-                                              opt, sac, e_obs, e_act, r_expert, e_next, hp)
+            c_params, c_opt, _, _ = grad_step(
+                losses.critic_loss, sac.critic_params, sac.critic_opt_state, opt, sac.target_critic_params,
+                sac.actor_params, alpha, e_obs, e_act, r_expert, e_next, hp["gamma"])
             sac = sac.replace(critic_params=c_params, critic_opt_state=c_opt)
 
         # 6. actor (soft policy improvement x sac_weight + BC x bc_weight), then alpha
         bi = jax.random.randint(k_actor_batch, (B,), 0, expert.obs.shape[0])
-        a_params, a_opt, _, m_a = grad_step(actor_loss, sac.actor_params, sac.actor_opt_state, actor_opt,
-                                            sac, ab.obs, expert.obs[bi], expert.action[bi], hp)
-        log_alpha, al_opt, _, _ = grad_step(alpha_loss, sac.log_alpha, sac.alpha_opt_state, opt,
+        a_params, a_opt, _, m_a = grad_step(
+            losses.actor_loss, sac.actor_params, sac.actor_opt_state, actor_opt, sac.critic_params, alpha,
+            ab.obs, expert.obs[bi], expert.action[bi], hp["sac_weight"], hp["bc_weight"])
+        log_alpha, al_opt, _, _ = grad_step(losses.alpha_loss, sac.log_alpha, sac.alpha_opt_state, opt,
                                             m_a["entropy"])
         sac = sac.replace(actor_params=a_params, actor_opt_state=a_opt, log_alpha=log_alpha,
                           alpha_opt_state=al_opt)
