@@ -41,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax import buffer as buffer_lib  # noqa: E402
 from tdil_jax.gridworld import agent as A  # noqa: E402
+from tdil_jax.gridworld import analysis  # noqa: E402
 from tdil_jax.gridworld import plots  # noqa: E402
 from tdil_jax.gridworld.env import (GridConfig, GridWorld, distances_to, reachability_within,  # noqa: E402
                                     within_k_steps)
@@ -154,12 +155,12 @@ def main():
             result = A.train_methods(trainer, log=print)
             per = {}
             for m in cfg.methods:
-                seeds = [A.multistep_accuracy(trainer, A.select(result, m, s).disc.ms_params) for s in range(cfg.seeds)]
+                seeds = [analysis.multistep_accuracy(trainer, A.select(result, m, s).disc.ms_params) for s in range(cfg.seeds)]
                 per[m] = {k: {q: mean_std([sd[k][q] for sd in seeds]) for q in seeds[0][k]} for k in seeds[0]}
                 per[m]["per_seed"] = seeds
                 per[m]["one_step_D_all_pairs"] = mean_std(
-                    [A.td_accuracy(trainer, A.select(result, m, s).disc.td_params)["all_pairs"] for s in range(cfg.seeds)])
-                per[m]["final_steps_to_goal_from_(0,0)"] = [A.greedy_steps(trainer, A.select(result, m, s).sac.actor_params)
+                    [analysis.td_accuracy(trainer, A.select(result, m, s).disc.td_params)["all_pairs"] for s in range(cfg.seeds)])
+                per[m]["final_steps_to_goal_from_(0,0)"] = [analysis.greedy_steps(trainer, A.select(result, m, s).sac.actor_params)
                                                            for s in range(cfg.seeds)]
             res_parts[net] = per
             print(net, json.dumps({m: {k: v["all_pairs"]["mean"] for k, v in per[m].items() if k.startswith("k=")}
@@ -221,7 +222,7 @@ def main():
         abl = {}
         for hard in (False, True):
             c = dataclasses.replace(base, hard_negatives=hard)
-            abl[f"hard_negatives={hard}"] = A.multistep_ablation(grid, c, steps=base.iterations, seeds=2)
+            abl[f"hard_negatives={hard}"] = analysis.multistep_ablation(grid, c, steps=base.iterations, seeds=2)
         rec["parts"]["hard"] = {"reversal_reachable_in_agent_buffers": counts,
                                 "momentum_chain_correct_hard_negatives": momentum_chain(),
                                 "random_walk_d_accuracy": abl, "wall_s": round(time.time() - t0, 1)}
@@ -238,7 +239,7 @@ def main():
             n_params = sum(x.size for x in jax.tree_util.tree_leaves(
                 jax.eval_shape(init, jax.random.key(0, impl="rbg"), jnp.zeros((1, grid.num_cells)))))
             nets[name] = {"hidden": list(h), "params": int(n_params),
-                          "accuracy": A.multistep_ablation(grid, c, steps=base.iterations, seeds=2)}
+                          "accuracy": analysis.multistep_ablation(grid, c, steps=base.iterations, seeds=2)}
         rec["parts"]["net"] = {"random_walk": nets, "wall_s": round(time.time() - t0, 1)}
         print(json.dumps(nets, indent=1), flush=True)
         save()

@@ -28,6 +28,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from tdil_jax.gridworld import agent as agent_lib
+    from tdil_jax.gridworld import analysis
     from tdil_jax.gridworld import plots
     from tdil_jax.gridworld.env import GridConfig
 
@@ -50,12 +51,12 @@ def main(argv=None) -> int:
     log(f"training {', '.join(cfg.methods)} x {cfg.seeds} seeds, {cfg.iterations} iterations "
         f"of {cfg.num_envs} env steps ({jax.devices()[0].platform})")
     result = agent_lib.train_methods(trainer, log=log)
-    summary = agent_lib.summarize(trainer, result)
+    summary = analysis.summarize(trainer, result)
     summary["timing_s"] = {"train_incl_compile": round(result.wall_s, 2)}
 
     if not args.no_ablation:
         t = time.perf_counter()
-        summary["td_ablation_uniform_random_transitions"] = agent_lib.td_ablation(grid_cfg, cfg)
+        summary["td_ablation_uniform_random_transitions"] = analysis.td_ablation(grid_cfg, cfg)
         summary["timing_s"]["td_ablation"] = round(time.perf_counter() - t, 2)
 
     # Figures ------------------------------------------------------------------------------
