@@ -8,6 +8,7 @@ CLI's 6 x 2 run, not bit-identical.)
 """
 
 import dataclasses
+import json
 
 import jax
 import jax.numpy as jnp
@@ -18,6 +19,8 @@ from tdil_jax import gridworld as A
 from tdil_jax import buffer as buffer_lib
 from tdil_jax.gridworld.env import (GridConfig, GridWorld, distances_to, distances_to_goal, proximity_sets,
                                     reachability, reachability_within, shortest_path, transition_table)
+
+import reference_gridworld as ref
 
 UP, RIGHT, DOWN, LEFT = range(4)
 
@@ -139,6 +142,20 @@ def test_train_chunk_has_no_host_callbacks(trained):
     trainer, result = trained
     jaxpr = str(jax.make_jaxpr(trainer.train_chunk)(A.select(result, "tdil")))
     assert "callback" not in jaxpr
+
+
+def test_training_matches_the_saved_reference(trained):
+    """Restructures keep the grid world's training bit for bit: every final-state leaf and
+    metric curve of the fixture's run against the digests saved from the code before them
+    (tests/reference_gridworld.py)."""
+    trainer, result = trained
+    saved = json.loads(ref.REF_JSON.read_text())
+    assert ref.as_dict(trainer.agent_cfg) == saved["agent"] and ref.as_dict(trainer.env.cfg) == saved["grid"], \
+        "the fixture's configs differ from the reference's: rerun tests/reference_gridworld.py"
+    got = ref.digests(result)
+    assert sorted(got) == sorted(saved["sha256"])
+    differ = [k for k, v in saved["sha256"].items() if got[k] != v]
+    assert not differ, f"{len(differ)} of {len(got)} leaves and curves differ from the reference, e.g. {differ[:5]}"
 
 
 # Multi-step expert proximity (docs/MULTISTEP.md) ----------------------------------------
