@@ -1,52 +1,13 @@
-"""Discrete SAC on the grid world with the paper's four reward choices (§3, Fig. 1-2).
+"""The grid world's trainer: discrete SAC on the paper's reward choices (§3, Fig. 1-2).
 
-Rewards (per transition (s, a, s'); `hparams` weights pick one, so every method is the
-same compiled program and a comparison is one `vmap` over methods x seeds):
-  irl      R_IRL(s, a) = D_gail(s, a)                               (GAIL, SPEC §4)
-  l2       R_L2(s') = -min_j ||xy(s') - xy(s^e_j)||                 (geometric, PWIL-like)
-  tdil     R_TDIL(s') = sum_j D_hat(s', s^e_j) over expert next states (paper Eq. 7)
-  tdil_bc  R_TDIL plus the BC cross-entropy -log pi(a^e | s^e)      (paper "R_sur + BC")
-  bc       no RL: only the BC cross-entropy (Fig. 1 (e))
-  l2_bc    R_L2 plus BC: a control that differs from tdil_bc only in the reward metric.
-  tdil_ms  R_tot(s') = sum_k w_k sum_j D_hat^(k)(s', s^e_j), multi-step expert proximity
-           (appendix A5, docs/MULTISTEP.md; needs `multistep_ks`); tdil_ms_bc adds BC.
-
-Discrete SAC (Christodoulou, 2019) with a softmax policy over the 4 moves and twin Q heads:
-  critic  y = r + gamma sum_a' pi(a'|s') (min_i Qbar_i(s', a') - alpha log pi(a'|s'))
-  actor   L_pi = E_s sum_a pi(a|s) (alpha log pi(a|s) - min_i Q_i(s, a))
-  alpha   L_alpha = log alpha * (H(pi(.|s)) - H_target),  H_target = ratio * log 4
-The goal is absorbing and nothing terminates, so every target bootstraps.
-
-The transition discriminator is trained on the agent's own transitions with
-`tdil_jax.discriminator.td_loss` (Eq. 8-10) and Polyak-copied into D_hat with
-`target_update`; rewards come from D_hat via `tdil_jax.rewards.tdil_reward`, the GAIL
-discriminator uses `gail_loss` / `gail_reward`, optimisers are `tdil_jax.sac.adam` and
-`grad_step`. Per iteration (SPEC §7 order): store -> D step + D_hat -> D_gail step ->
-rewards for an agent and an expert batch -> critic step on each -> actor (+BC) and alpha
--> critic target. Grid settings that differ from SPEC (all fields of `AgentConfig`,
-measured in docs/GRIDWORLD.md):
-  * `disc_tau` 0.05 (SPEC 1e-4) and critic `tau` 0.1 (SPEC 1e-4 / 0.005): runs are ~10^3
-    updates, so the targets must follow within ~10-20 updates.
-  * `hard_negatives` False: the grid's moves are reversible, so the reversed pair (s', s)
-    of one agent transition is the positive pair of another; with hard negatives the
-    weighted-BCE optimum is D = alpha p / (alpha p + p') on a two-way move taken p and p'
-    times each way (< 0.5 in at least one direction of every two-way move, and always on
-    self-loops). The paper's premise for hard negatives ("most reversed transitions are
-    invalid", §4.3) holds in MuJoCo, not here. `td_ablation` measures it.
-  * `alpha_pos` 0.9 (SPEC 0.99; one of the paper's ablation values): with 0.99 the easy
-    negatives weigh 0.01 and D spends ~500 updates calling every pair reachable
-    (`td_ablation` measures it), half of a grid run.
-  * `normalize_rewards`: R_TDIL / N and R_L2 / max|R_L2| (a constant scale; with the
-    temperature tuned automatically it leaves the soft-optimal policy unchanged).
-  * The SAC and BC terms share one actor step (L = sac_weight L_pi + bc_weight L_BC, the
-    BC a cross-entropy on the discrete expert actions); no actor reward filter (SPEC §7
-    step 4 would drop every agent state under R_L2 <= 0).
-  * The policy is a table of logits (`actor_hidden_sizes` = ()): with a shared 64-unit
-    hidden layer the greedy TDIL+BC policy stalled on a wall bump in 2 of 4 seeds
-    (measured); with the table all 4 reached the goal by the shortest path.
-  * R_TDIL is evaluated once per update on every cell (`tdil_reward` on the C cell
-    observations, "split" path) and gathered by the batch's next cells: the same values
-    as per-row evaluation, on a discrete state space, for C instead of 2B rows.
+The rewards are R_IRL = D_gail(s, a), R_L2(s') (geometric), R_TDIL(s') = sum_j D_hat(s', s^e_j)
+(Eq. 7) and the multi-step R_tot (appendix A5), with or without BC. `METHODS` and
+`MULTISTEP_METHODS` pick them by weights in `hparams`, so every method is the same compiled
+program and a comparison is one `vmap` over methods x seeds (`train_methods`). `make_trainer`
+builds `init`, `prefill` and `train_chunk` (a `lax.scan` of `train_step`, SPEC §7 order)
+from the losses of `losses.py` and the library's discriminator losses and rewards. The
+iteration, and the settings that differ from SPEC with the measurements behind them:
+docs/GRIDWORLD.md.
 """
 
 from __future__ import annotations
