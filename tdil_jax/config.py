@@ -4,8 +4,15 @@ Presets per environment live in code (`PRESETS`: the fast default); YAML files o
 override fields. Named configs are the repository's `configs/NAME.yaml`
 (`--config reference`: the authors' setting); `Config.preset` records which one a run used.
 Every field is documented where it is declared. Fields marked ``static`` fix shapes or loop
-lengths (they change the compiled program); the others are plain numbers that a
-sweep may vary without recompiling.
+lengths (they change the compiled program). Every other field is declared, once, with how a
+run reads it, which is also how one program varies it per run (tdil_jax/hparams.py derives
+the rest from these declarations):
+  _hp     a coefficient the compiled program reads from `TrainState.hparams`, for the
+          learners named in `reads`
+  _lr     a learning rate, held in its optimiser's state (`hparams.opt_state_of`)
+  _fixed  a number one program cannot vary per run, with the reason
+Adding a sweepable coefficient is one `_hp(...)` line here and a `hp["name"]` read in the
+learner.
 """
 
 from __future__ import annotations
@@ -18,14 +25,44 @@ from typing import Any, Mapping
 
 VARIANTS = ("tdil+bc", "tdil+irl", "tdil")
 ALGOS = ("tdil", "bc", "gail", "pwil")
+# the learners a run's program can be: an algorithm, or plain SAC on the env's reward (experts)
+LEARNERS = ("sac", *ALGOS)
+_SAC = ("sac", "tdil", "gail", "pwil")   # the learners that train SAC's critic and temperature
 
 
 class ConfigError(ValueError):
     """A configuration value is invalid; the message names the field and the fix."""
 
 
-def _f(default, doc: str, static: bool = False):
-    return dataclasses.field(default=default, metadata={"doc": doc, "static": static})
+def _f(default, doc: str, static: bool = False, **dynamic):
+    if not static and "sweep" not in dynamic:
+        raise TypeError("declare a dynamic Config field with _hp, _lr or _fixed (how a run reads it)")
+    return dataclasses.field(default=default, metadata={"doc": doc, "static": static, **dynamic})
+
+
+def _hp(default, doc: str, reads: tuple[str, ...], *, value: str | None = None,
+        when: tuple[str, str] | None = None, switch: bool = False):
+    """A dynamic coefficient: a float32 leaf of `TrainState.hparams` (keyed by the field's name)
+    for each learner in `reads`, holding the field's value or that of the Config property
+    `value`; only when the Config attribute `when[0]` is truthy (`when[1]` says what is
+    missing otherwise). `switch`: a value > 0 puts a part into the program, so a sweep builds
+    it with the largest value."""
+    return _f(default, doc, sweep="hparam", reads=reads, value=value, when=when, switch=switch)
+
+
+def _lr(default, doc: str, reads: tuple[str, ...], *, when: tuple[str, str] | None = None):
+    """A dynamic learning rate (Adam): it lives in its optimiser's optax state, the train-state
+    field declared `hparams.opt_state_of(<this field>)`; `reads` and `when` as in `_hp`."""
+    return _f(default, doc, sweep="lr", reads=reads, value=None, when=when, switch=False)
+
+
+def _fixed(default, doc: str, why: str):
+    """A plain number that one program cannot vary per run; `why` ends the refusal
+    "cannot sweep 'FIELD': ..." ."""
+    return _f(default, doc, sweep=None, why=why)
+
+
+_SEPARATE = "run each value as a separate program instead (see launch/static_sweep.sh)"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,7 +75,8 @@ class Config:
                      "in PRESETS, the fast one), 'cpu' (--cpu), a shipped config name (--config "
                      "reference) or a YAML path ('cpu+NAME' for both); recorded only, it changes nothing",
                      static=True)
-    seed: int = _f(0, "root seed; every random stream of the run derives from it")
+    seed: int = _fixed(0, "root seed; every random stream of the run derives from it",
+                       why="use --seeds N (one program, seeds --seed .. --seed + N-1)")
     total_env_steps: int = _f(1_000_000, "environment steps in all, warm-up included", static=True)
     num_envs: int = _f(1, "parallel environments stepped per iteration", static=True)
     updates_per_env_step: float = _f(
@@ -63,13 +101,15 @@ class Config:
     hidden_sizes: tuple[int, ...] = _f((256, 256, 256), "hidden layers of actor and critics", static=True)
     batch_size: int = _f(256, "SAC batch size (agent and expert batches alike)", static=True)
     buffer_size: int = _f(1_000_000, "replay buffer capacity (FIFO)", static=True)
-    gamma: float = _f(0.99, "discount")
-    actor_lr: float = _f(3e-4, "actor learning rate (Adam)")
-    critic_lr: float = _f(3e-4, "critic learning rate (Adam)")
-    alpha_lr: float = _f(3e-4, "entropy temperature learning rate (Adam)")
-    tau: float = _f(0.005, "critic Polyak rate; the reference code used 1e-4")
-    init_alpha: float = _f(1.0, "initial entropy temperature")
-    target_entropy_scale: float = _f(1.0, "target entropy = -scale * action size")
+    gamma: float = _hp(0.99, "discount", _SAC)
+    actor_lr: float = _lr(3e-4, "actor learning rate (Adam)", LEARNERS)
+    critic_lr: float = _lr(3e-4, "critic learning rate (Adam)", _SAC)
+    alpha_lr: float = _lr(3e-4, "entropy temperature learning rate (Adam)", _SAC)
+    tau: float = _hp(0.005, "critic Polyak rate; the reference code used 1e-4", _SAC)
+    init_alpha: float = _fixed(1.0, "initial entropy temperature",
+                               why=f"the compiled init holds it as a constant; {_SEPARATE}")
+    target_entropy_scale: float = _fixed(1.0, "target entropy = -scale * action size",
+                                         why=f"the compiled alpha loss holds it as a constant; {_SEPARATE}")
     bootstrap_terminal: bool = _f(
         False, "if true, bootstrap through terminations (the reference code's done=0)", static=True)
     # --- imitation algorithm ----------------------------------------------------------------
@@ -82,14 +122,20 @@ class Config:
     num_demos: int = _f(1, "expert episodes used (1-3)", static=True)
     disc_hidden_sizes: tuple[int, ...] = _f((256, 256, 256), "transition/GAIL discriminator layers",
                                             static=True)
-    disc_lr: float = _f(3e-4, "transition discriminator learning rate (Adam)")
-    disc_tau: float = _f(1e-4, "target discriminator Polyak rate (SPEC §2)")
-    alpha_pos: float = _f(0.99, "alpha: weight of positives; easy negatives get 1 - alpha (SPEC §1)")
+    disc_lr: float = _lr(3e-4, "transition discriminator learning rate (Adam)", ("tdil",))
+    disc_tau: float = _hp(1e-4, "target discriminator Polyak rate (SPEC §2)", ("tdil",))
+    alpha_pos: float = _hp(0.99, "alpha: weight of positives; easy negatives get 1 - alpha (SPEC §1)",
+                           ("tdil",))
     hard_negatives: bool = _f(True, "use reversed pairs (s', s) as hard negatives", static=True)
-    beta: float = _f(-1.0, "R_agg = beta*R_IRL + (1-beta)*R_TDIL; -1 means the variant's default")
-    gail_lr: float = _f(3e-4, "GAIL discriminator learning rate (Adam)")
-    bc_weight: float = _f(-1.0, "BC loss weight; -1 means the variant's default (1 for tdil+bc, else 0)")
-    actor_filter: float = _f(10.0, "actor trains on agent states whose reward < filter x expert mean")
+    beta: float = _hp(-1.0, "R_agg = beta*R_IRL + (1-beta)*R_TDIL; -1 means the variant's default",
+                      ("tdil",), value="effective_beta", switch=True)
+    gail_lr: float = _lr(3e-4, "GAIL discriminator learning rate (Adam)", ("tdil", "gail"),
+                         when=("has_gail", "there is no GAIL discriminator with beta = 0; set --beta > 0 "
+                                           "or --variant tdil+irl"))
+    bc_weight: float = _hp(-1.0, "BC loss weight; -1 means the variant's default (1 for tdil+bc, else 0)",
+                           ("tdil",), value="effective_bc_weight", switch=True)
+    actor_filter: float = _hp(10.0, "actor trains on agent states whose reward < filter x expert mean",
+                              ("tdil",))
     expert_critic_step: bool = _f(True, "second critic step on the expert batch (SPEC §7)", static=True)
     reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.rewards)", static=True)
     relabel_every: int = _f(
@@ -100,12 +146,15 @@ class Config:
         (), "multi-step expert proximity (docs/MULTISTEP.md): the k set of the k-step "
         "discriminators D^(k), e.g. 1,2,4 (strictly increasing, starting with 1); one network "
         "with a logit head per k. Empty: one-step TDIL", static=True)
-    multistep_weights: tuple[float, ...] = _f(
+    multistep_weights: tuple[float, ...] = _hp(
         (), "weights w_k of R_tot = sum_k w_k R^(k), one per k; empty: 1/(k |K|) (keeps "
-        "R_TDIL's scale on the expert path). Dynamic: sweep with --sweep multistep_weights=1/0/0,...")
+        "R_TDIL's scale on the expert path). Dynamic: sweep with --sweep multistep_weights=1/0/0,...",
+        ("tdil",), value="effective_multistep_weights",
+        when=("multistep_ks", "needs multistep_ks (set e.g. --set multistep_ks=1,2,4)"))
     # --- PWIL baseline (Dadashi et al. 2021) -----------------------------------------------
-    pwil_scale: float = _f(5.0, "PWIL reward r = scale * exp(-sharpness * T * cost / sqrt(dim))")
-    pwil_sharpness: float = _f(5.0, "PWIL reward sharpness (beta in the PWIL paper)")
+    pwil_scale: float = _hp(5.0, "PWIL reward r = scale * exp(-sharpness * T * cost / sqrt(dim))",
+                            ("pwil",))
+    pwil_sharpness: float = _hp(5.0, "PWIL reward sharpness (beta in the PWIL paper)", ("pwil",))
 
     def __post_init__(self):
         _validate(self)
@@ -142,6 +191,11 @@ class Config:
     @property
     def effective_multistep_weights(self) -> tuple[float, ...]:
         return self.multistep_weights or default_multistep_weights(self.multistep_ks)
+
+    @property
+    def has_gail(self) -> bool:
+        """Whether the program trains a GAIL discriminator (--algo gail, or TDIL with beta > 0)."""
+        return self.algo == "gail" or (self.algo == "tdil" and self.effective_beta > 0)
 
     @property
     def effective_bc_weight(self) -> float:

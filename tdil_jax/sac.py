@@ -5,19 +5,21 @@ Losses (Haarnoja et al., 2018):
   critic  L_Q  = 1/2 sum_i E[(Q_i(s,a) - y)^2],  y = r + gamma (1 - d) (min_i Qbar_i(s',a') - alpha log pi(a'|s'))
   actor   L_pi = E[alpha log pi(a|s) - min_i Q_i(s,a)],  a ~ pi(.|s)
   alpha   L_a  = E[-log alpha (log pi(a|s) + H_target)],  H_target = -|A|
-Learning rates sit in the optimiser states (`optax.inject_hyperparams`) and the other
-coefficients in `hparams`, so a sweep may vmap over them without recompiling.
+Learning rates sit in the optimiser states (`optax.inject_hyperparams`; each state field is
+declared with the Config field it holds, `hparams.opt_state_of`) and gamma, tau in `hp`, the
+run's `Hparams`, so a sweep may vmap over them without recompiling.
 """
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
 
+from tdil_jax.hparams import Hparams, opt_state_of
 from tdil_jax.networks import Actor, TwinCritic, deterministic_action, sample_action
 from tdil_jax.types import Transition
 
@@ -28,9 +30,9 @@ class SACState:
     critic_params: Any
     target_critic_params: Any
     log_alpha: jax.Array
-    actor_opt_state: Any
-    critic_opt_state: Any
-    alpha_opt_state: Any
+    actor_opt_state: Any = opt_state_of("actor_lr")
+    critic_opt_state: Any = opt_state_of("critic_lr")
+    alpha_opt_state: Any = opt_state_of("alpha_lr")
 
 
 def adam(lr: float) -> optax.GradientTransformation:
@@ -67,10 +69,6 @@ class SAC:
         self.target_entropy = -cfg.target_entropy_scale * action_size
         self.bootstrap_terminal = cfg.bootstrap_terminal
         self.init_alpha = cfg.init_alpha
-
-    @staticmethod
-    def hparams(cfg) -> dict[str, jax.Array]:
-        return {"gamma": jnp.float32(cfg.gamma), "tau": jnp.float32(cfg.tau)}
 
     def init(self, key: jax.Array) -> SACState:
         k_actor, k_critic = jax.random.split(key)
@@ -153,7 +151,7 @@ class SAC:
         return sac.replace(target_critic_params=optax.incremental_update(
             sac.critic_params, sac.target_critic_params, hp["tau"]))
 
-    def update(self, sac: SACState, batch: Transition, key, hp: Mapping[str, jax.Array]):
+    def update(self, sac: SACState, batch: Transition, key, hp: Hparams):
         """Plain SAC on ground-truth reward: critic, actor + alpha, critic target."""
         k_critic, k_actor = jax.random.split(key)
         sac, m1 = self.critic_step(sac, batch, k_critic, hp)

@@ -6,11 +6,12 @@
     states = shard_runs(states)                              # run axis across local devices
     states, metrics = bt.train_chunk(states)                 # metrics [R]
 
-Only dynamic settings can be swept: those in `state.hparams` (gamma, tau, disc_tau,
-alpha_pos, beta, bc_weight, actor_filter; pwil_scale, pwil_sharpness for PWIL; the tuple
-multistep_weights, one value written w1/w2/..., e.g. --sweep multistep_weights=1/0/0,0.5/0.3/0.2)
-and the learning rates, which sit in the optax `inject_hyperparams` states. Static fields (shapes, loop lengths, switches) change the
-compiled program: run them as separate programs (launch/static_sweep.sh).
+Only dynamic settings can be swept, as config.py declares them (tdil_jax/hparams.py): the
+coefficients in `state.hparams` (gamma, tau, disc_tau, alpha_pos, beta, bc_weight,
+actor_filter; pwil_scale, pwil_sharpness for PWIL; the tuple multistep_weights, one value
+written w1/w2/..., e.g. --sweep multistep_weights=1/0/0,0.5/0.3/0.2) and the learning rates,
+which sit in the optax `inject_hyperparams` states. Static fields (shapes, loop lengths,
+switches) change the compiled program: run them as separate programs (launch/static_sweep.sh).
 
 `run_sweep` is the host loop of the `--seeds/--sweep` command line: modelled on loop.run
 (chunks, evaluations, metrics rows with `seed=` the run index, a checkpoint per run under
@@ -31,33 +32,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tdil_jax import hparams as hparams_lib
 from tdil_jax.config import Config, ConfigError
 from tdil_jax.trainer import iterations_done
 from tdil_jax.metrics import SUCCESS_KEY
 
-# config field -> key in state.hparams
-HPARAM_FIELDS = {"gamma": "gamma", "tau": "tau", "disc_tau": "disc_tau", "alpha_pos": "alpha_pos",
-                 "beta": "beta", "bc_weight": "bc_weight", "actor_filter": "actor_filter",
-                 "pwil_scale": "pwil_scale", "pwil_sharpness": "pwil_sharpness",
-                 "multistep_weights": "multistep_weights"}
-# sweepable fields whose value is a tuple of numbers (one sweep value: "a/b/c")
-TUPLE_FIELDS = ("multistep_weights",)
-# config field -> (attribute path of an inject_hyperparams optimiser state)
-LR_FIELDS = {"actor_lr": ("sac", "actor_opt_state"), "critic_lr": ("sac", "critic_opt_state"),
-             "alpha_lr": ("sac", "alpha_opt_state"), "disc_lr": ("extra", "disc_opt_state"),
-             "gail_lr": ("extra", "gail_opt_state")}
-SWEEPABLE = tuple(HPARAM_FIELDS) + tuple(LR_FIELDS)
-_SAC = ("gamma", "tau", "actor_lr", "critic_lr", "alpha_lr")
-# which sweepable fields each algorithm actually uses
-SWEEPABLE_BY_ALGO = {
-    "tdil": _SAC + ("disc_tau", "alpha_pos", "beta", "bc_weight", "actor_filter", "disc_lr", "gail_lr",
-                    "multistep_weights"),
-    "bc": ("actor_lr",),
-    "gail": _SAC + ("gail_lr",),
-    "pwil": _SAC + ("pwil_scale", "pwil_sharpness"),
-}
-# fields whose value > 0 switches a part of the program on (built with the largest value)
-_SWITCH_FIELDS = ("beta", "bc_weight")
+# what one program may vary per run, all derived from config.py's declarations
+SWEEPABLE = hparams_lib.sweepable()
+TUPLE_FIELDS = hparams_lib.tuple_fields()   # one sweep value is written a/b/c
 
 
 class BatchedTrainer(NamedTuple):
@@ -132,15 +114,12 @@ def _refuse(field: str, why: str):
 
 def check_sweepable(field: str) -> None:
     """Raises ConfigError unless `field` is a dynamic setting a batched run can vary."""
-    fields = {f.name: f for f in dataclasses.fields(Config)}
-    if field not in fields:
+    if field not in {f.name for f in dataclasses.fields(Config)}:
         raise ConfigError(f"cannot sweep '{field}': unknown config field; sweepable: {', '.join(SWEEPABLE)}")
-    if fields[field].metadata.get("static", False):
+    if field not in hparams_lib.dynamic_fields():
         _refuse(field, "it is static (it changes the compiled program: shapes, loop lengths or switches)")
-    if field == "seed":
-        raise ConfigError("cannot sweep 'seed': use --seeds N (one program, seeds --seed .. --seed + N-1)")
-    if field not in SWEEPABLE:
-        _refuse(field, f"it is baked into the compiled program; sweepable fields: {', '.join(SWEEPABLE)}")
+    if field not in SWEEPABLE:  # declared `_fixed`, with the reason
+        raise ConfigError(f"cannot sweep '{field}': {hparams_lib.declaration(field)['why']}")
 
 
 def format_value(v, sep: str = "/") -> str:
@@ -184,18 +163,18 @@ def sweep_config(cfg: Config, field: str, values: Sequence[float]) -> Config:
     """The config the trainer is built with: each value validated; for beta / bc_weight the
     largest value, so GAIL / BC are in the program whenever any run needs them."""
     check_sweepable(field)
-    used = SWEEPABLE_BY_ALGO.get(cfg.algo, SWEEPABLE)
+    used = hparams_lib.sweepable(cfg.algo)
     if field not in used:
         raise ConfigError(f"cannot sweep '{field}' with --algo {cfg.algo} (it does not use that setting); "
                           f"the ones it uses: {', '.join(used)}")
     for v in values:
         # validates the value (ConfigError)
         dataclasses.replace(cfg, **{field: tuple(v) if field in TUPLE_FIELDS else float(v)})
-    if field == "gail_lr" and cfg.algo == "tdil" and cfg.effective_beta <= 0:
-        raise ConfigError("cannot sweep 'gail_lr' with beta = 0: there is no GAIL discriminator; "
-                          "set --beta > 0 or --variant tdil+irl")
-    if field in _SWITCH_FIELDS:
-        return dataclasses.replace(cfg, **{field: float(max(values))})
+    if hparams_lib.declaration(field)["switch"]:
+        cfg = dataclasses.replace(cfg, **{field: float(max(values))})
+    why = hparams_lib.missing(cfg, field)
+    if why is not None:
+        raise ConfigError(f"cannot sweep '{field}' with this config: {why}")
     return cfg
 
 
@@ -207,40 +186,45 @@ def apply_sweep(states, field: str, values_per_run):
     R = jax.tree_util.tree_leaves(states)[0].shape[0]
     if vals.shape[0] != R:
         raise ValueError(f"apply_sweep: {vals.shape[0]} values for {R} runs")
-    if field in HPARAM_FIELDS:
-        key = HPARAM_FIELDS[field]
-        if key not in states.hparams:
+    if field in hparams_lib.of_kind("hparam"):
+        if field not in states.hparams:
             raise ConfigError(f"cannot sweep '{field}': this trainer has no such setting "
                               f"(it has {', '.join(sorted(states.hparams))})")
-        old = states.hparams[key]
+        old = states.hparams[field]
         if vals.shape != old.shape:
             raise ConfigError(f"cannot sweep '{field}': values of shape {vals.shape[1:]} for a setting "
                               f"of shape {old.shape[1:]} (one weight per k of multistep_ks)")
         new = jnp.asarray(vals, old.dtype)
         if hasattr(old, "sharding"):
             new = jax.device_put(new, old.sharding)
-        return states.replace(hparams={**states.hparams, key: new})
-    outer, attr = LR_FIELDS[field]
-    holder = getattr(states, outer)
-    opt = None if holder is None else getattr(holder, attr, None)
-    if opt is None or not hasattr(opt, "hyperparams"):
-        need = " (it needs beta > 0)" if field == "gail_lr" else ""
-        raise ConfigError(f"cannot sweep '{field}': this trainer has no {attr}{need}")
+        return states.replace(hparams={**states.hparams, field: new})
+    path = _lr_path(states, field)
+    opt = hparams_lib.get_path(states, path)
     old = opt.hyperparams["learning_rate"]
     new = jnp.asarray(vals, old.dtype).reshape(old.shape)
     if hasattr(old, "sharding"):
         new = jax.device_put(new, old.sharding)
     opt = opt._replace(hyperparams={**opt.hyperparams, "learning_rate": new})
-    return states.replace(**{outer: holder.replace(**{attr: opt})})
+    return hparams_lib.replace_path(states, path, opt)
+
+
+def _lr_path(states, field: str) -> tuple[str, ...]:
+    """Where the optimiser state holding learning rate `field` sits in `states`."""
+    paths = hparams_lib.lr_state_paths(states)
+    if field not in paths:
+        why = hparams_lib.declaration(field)["when"]
+        raise ConfigError(f"cannot sweep '{field}': this trainer has no optimiser with that learning rate"
+                          + ("" if why is None else f" ({why[1]})"))
+    return paths[field]
 
 
 def swept_values(states, field: str) -> np.ndarray:
     """The per-run values of a sweepable field in `states` ([R])."""
     check_sweepable(field)
-    if field in HPARAM_FIELDS:
-        return np.asarray(jax.device_get(states.hparams[HPARAM_FIELDS[field]]))
-    outer, attr = LR_FIELDS[field]
-    return np.asarray(jax.device_get(getattr(getattr(states, outer), attr).hyperparams["learning_rate"]))
+    if field in hparams_lib.of_kind("hparam"):
+        return np.asarray(jax.device_get(states.hparams[field]))
+    opt = hparams_lib.get_path(states, _lr_path(states, field))
+    return np.asarray(jax.device_get(opt.hyperparams["learning_rate"]))
 
 
 # --- devices ---------------------------------------------------------------------------

@@ -22,11 +22,13 @@ from flax import struct
 
 from tdil_jax import buffer as buffer_lib
 from tdil_jax import discriminator as disc_lib
+from tdil_jax import hparams as hparams_lib
 from tdil_jax import rewards as rewards_lib
+from tdil_jax.hparams import Hparams, opt_state_of
 from tdil_jax.networks import PairDiscriminator
 from tdil_jax.rollout import make_evaluator
 from tdil_jax.sac import adam, grad_step
-from tdil_jax.trainer import Trainer, TrainState, build_trainer, make_base
+from tdil_jax.trainer import Trainer, TrainState, UpdateCarry, build_trainer, make_base
 from tdil_jax.types import ExpertData, Transition, expert_batch, expert_data, expert_indices, sample_expert  # noqa: F401
 
 
@@ -34,9 +36,9 @@ from tdil_jax.types import ExpertData, Transition, expert_batch, expert_data, ex
 class TDILState:
     disc_params: Any
     disc_target_params: Any
-    disc_opt_state: Any
+    disc_opt_state: Any = opt_state_of("disc_lr")
     gail_params: Any
-    gail_opt_state: Any
+    gail_opt_state: Any = opt_state_of("gail_lr")   # None when beta = 0 (no GAIL discriminator)
     expert: ExpertData
     expert_reward: Any = None   # [N] stored R_TDIL of the demo's next states (relabel_every > 0)
 
@@ -62,13 +64,9 @@ class TDIL:
     def gail_logit(self, params, s, a):
         return self.gail.apply(params, s, a)
 
-    def hparams(self) -> dict:
-        c = self.cfg
-        return {"disc_tau": jnp.float32(c.disc_tau), "alpha_pos": jnp.float32(c.alpha_pos),
-                "beta": jnp.float32(c.effective_beta), "bc_weight": jnp.float32(c.effective_bc_weight),
-                "actor_filter": jnp.float32(c.actor_filter),
-                **({"multistep_weights": jnp.asarray(c.effective_multistep_weights, jnp.float32)}
-                   if self.ks else {})}
+    def hparams(self) -> Hparams:
+        """The config's own `Hparams` (a single run's, unswept)."""
+        return hparams_lib.build(self.cfg, "tdil")
 
     def init(self, key, expert: ExpertData) -> TDILState:
         k_td, k_gail = jax.random.split(key)
@@ -176,8 +174,8 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         return jax.lax.cond(iteration % cfg.relabel_every == 0, lambda a: tdil.relabel(*a, hp),
                             lambda a: a, (t, buf))
 
-    def one_update(carry, k):
-        sac_state, t, buf, hp = carry
+    def one_update(c: UpdateCarry, k):
+        sac_state, t, buf, hp = c
         if tdil.k_steps:  # multi-step: the k > 1 heads' pairs get a key of their own
             k, k_multistep = jax.random.split(k)
         k_dbatch, k_gbatch, k_abatch, k_ebatch, k_actor, k_critic, k_critic_e = jax.random.split(k, 7)
@@ -217,7 +215,7 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         sac_state = sac.target_update(sac_state, hp)
         m.update(m_a, **m_c, **{"reward/agent": jnp.mean(r_agent), "reward/expert": jnp.mean(r_expert),
                                 "actor_filter_kept": jnp.mean(keep)})
-        return (sac_state, t, buf, hp), m
+        return c._replace(sac=sac_state, extra=t), m
 
     evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic,
                                score_fn=tdil.score, random_steps=cfg.eval_random_steps)
@@ -229,8 +227,8 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         out["expert_score"] = jnp.sum(tdil.score(score_params, t.expert.next_obs))
         return out
 
-    return build_trainer(cfg, env, benv, sac, one_update, init_extra=lambda k: tdil.init(k, expert0),
-                         extra_hparams=tdil.hparams(), evaluate=evaluate,
+    return build_trainer(cfg, env, benv, sac, one_update, "tdil", init_extra=lambda k: tdil.init(k, expert0),
+                         evaluate=evaluate,
                          on_transition=at_insert if amortised else None,
                          on_iteration=every_iteration if amortised else None)
 

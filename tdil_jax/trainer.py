@@ -16,7 +16,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from tdil_jax import buffer as buffer_lib
+from tdil_jax import hparams as hparams_lib
 from tdil_jax.envs import BatchedEnv, EnvState, make_env
+from tdil_jax.hparams import Hparams
 from tdil_jax.rollout import make_env_step, make_evaluator, make_prefill
 from tdil_jax.sac import SAC, SACState
 
@@ -29,7 +31,7 @@ class TrainState:
     key: jax.Array           # raw uint32 PRNG key: the training stream
     env_steps: jax.Array     # int32, environment steps taken (all envs)
     grad_steps: jax.Array    # int32, gradient updates done
-    hparams: dict            # dynamic coefficients (sweepable), float32 scalars
+    hparams: Hparams         # the dynamic coefficients the learner reads (tdil_jax/hparams.py)
     extra: Any = None        # algorithm-specific state (TDIL: discriminators, demo)
 
 
@@ -64,22 +66,30 @@ def make_base(cfg, env=None):
     return env, benv, sac
 
 
-def init_base(cfg, benv: BatchedEnv, sac: SAC, key, extra_hparams=None, extra=None) -> TrainState:
+def init_base(cfg, benv: BatchedEnv, sac: SAC, key, hparams: Hparams, extra=None) -> TrainState:
     k_sac, k_env, k_train = jax.random.split(key, 3)
     return TrainState(
         sac=sac.init(k_sac),
         buffer=buffer_lib.init(cfg.buffer_size, benv.obs_size, benv.action_size),
         env_state=benv.reset(k_env), key=k_train, env_steps=jnp.int32(0), grad_steps=jnp.int32(0),
-        hparams={**SAC.hparams(cfg), **(extra_hparams or {})}, extra=extra)
+        hparams=hparams, extra=extra)
 
 
-# update(carry, key) -> (carry, metrics), carry = (SACState, extra, buffer, hparams): one
-# gradient update of an off-policy learner; G of them follow each env step.
-UpdateFn = Callable[[tuple, jax.Array], tuple]
+class UpdateCarry(NamedTuple):
+    """What one gradient update reads and writes: the carry of the scan of G updates."""
+    sac: SACState
+    extra: Any                        # the algorithm's state (`TrainState.extra`)
+    buffer: buffer_lib.BufferState    # read only: the replay buffer after this iteration's insert
+    hparams: Hparams                  # read only
 
 
-def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
-                  init_extra: Optional[Callable] = None, extra_hparams: Optional[dict] = None,
+# update(carry, key) -> (carry, metrics): one gradient update of an off-policy learner; G of
+# them follow each env step.
+UpdateFn = Callable[[UpdateCarry, jax.Array], tuple[UpdateCarry, dict]]
+
+
+def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, learner: str, *,
+                  init_extra: Optional[Callable] = None,
                   on_transition: Optional[Callable] = None, on_iteration: Optional[Callable] = None,
                   evaluate: Optional[Callable] = None) -> Trainer:
     """The jitted functions of an off-policy learner on `benv`.
@@ -87,14 +97,16 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
     One iteration (`train_step`): step every env with the stochastic policy (through
     `on_transition`, see `rollout.make_env_step`) and insert; then G = updates_per_iteration
     calls of `update` in an inner scan. `train_chunk` scans K iterations, jitted once with
-    the state donated; `prefill` is the warm-up scan. `init_extra(key)` builds the
-    algorithm's own state (`TrainState.extra`); `evaluate(state, key)` defaults to plain
+    the state donated; `prefill` is the warm-up scan. `learner` (a `config.LEARNERS` name)
+    picks the coefficients of `TrainState.hparams` (`hparams.build`). `init_extra(key)` builds
+    the algorithm's own state (`TrainState.extra`); `evaluate(state, key)` defaults to plain
     deterministic episodes. `on_iteration(extra, buffer, hparams, iteration) -> (extra, buffer)`
     if given runs after the insert and before the updates of every training iteration (TDIL's
     amortised relabelling of the buffer); `iteration` counts training iterations from 0 and
     is unbatched under the sweep's vmap, so a `lax.cond` on it stays a branch there instead
     of becoming a select that runs both sides for every run."""
     G, K = cfg.updates_per_iteration, cfg.iterations_per_chunk
+    hparams = hparams_lib.build(cfg, learner)
     env_step = make_env_step(benv, sac.act, on_transition)
     warmup = make_prefill(env_step, cfg.warmup_iterations)
 
@@ -104,9 +116,9 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
                                                   state.extra, state.hparams, k_env)
         if on_iteration is not None:
             extra, buf = on_iteration(extra, buf, state.hparams, iteration)
-        (sac_state, extra, _, _), ms = jax.lax.scan(
-            update, (state.sac, extra, buf, state.hparams), jax.random.split(k_update, G))
-        state = state.replace(sac=sac_state, extra=extra, buffer=buf, env_state=env_state, key=key,
+        carry, ms = jax.lax.scan(update, UpdateCarry(state.sac, extra, buf, state.hparams),
+                                 jax.random.split(k_update, G))
+        state = state.replace(sac=carry.sac, extra=carry.extra, buffer=buf, env_state=env_state, key=key,
                               env_steps=state.env_steps + cfg.num_envs, grad_steps=state.grad_steps + G)
         return state, ({k: jnp.mean(v) for k, v in ms.items()}, info)
 
@@ -127,9 +139,9 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, *,
 
     def init(key):
         if init_extra is None:
-            return init_base(cfg, benv, sac, key, extra_hparams=extra_hparams)
+            return init_base(cfg, benv, sac, key, hparams)
         k_base, k_extra = jax.random.split(key)
-        return init_base(cfg, benv, sac, k_base, extra_hparams=extra_hparams, extra=init_extra(k_extra))
+        return init_base(cfg, benv, sac, k_base, hparams, extra=init_extra(k_extra))
 
     if evaluate is None:
         evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic,
@@ -152,11 +164,10 @@ def iterations_done(cfg, env_steps):
 def sac_update(sac: SAC, batch_size: int) -> UpdateFn:
     """One SAC update on a replay batch with the rewards stored in the buffer."""
 
-    def update(carry, k):
-        sac_state, extra, buf, hp = carry
+    def update(c: UpdateCarry, k):
         k_batch, k_sac = jax.random.split(k)
-        sac_state, m = sac.update(sac_state, buffer_lib.sample(buf, k_batch, batch_size), k_sac, hp)
-        return (sac_state, extra, buf, hp), m
+        sac_state, m = sac.update(c.sac, buffer_lib.sample(c.buffer, k_batch, batch_size), k_sac, c.hparams)
+        return c._replace(sac=sac_state), m
 
     return update
 
@@ -164,4 +175,4 @@ def sac_update(sac: SAC, batch_size: int) -> UpdateFn:
 def make_sac_trainer(cfg, env=None) -> Trainer:
     """Plain SAC on the environment's ground-truth reward (used to train experts)."""
     env, benv, sac = make_base(cfg, env)
-    return build_trainer(cfg, env, benv, sac, sac_update(sac, cfg.batch_size))
+    return build_trainer(cfg, env, benv, sac, sac_update(sac, cfg.batch_size), "sac")

@@ -13,7 +13,7 @@ import jax
 import numpy as np
 import pytest
 
-from tdil_jax import demos, sweep
+from tdil_jax import demos, hparams, sweep
 from tdil_jax.config import ConfigError, make_config
 from tdil_jax.tdil import make_tdil_trainer
 
@@ -169,7 +169,7 @@ _SHARDED_SCRIPT = textwrap.dedent("""
     sys.path.insert(0, {tests!r}); sys.path.insert(0, {root!r})
     import jax, numpy as np
     assert jax.device_count() == 4, jax.devices()
-    from tdil_jax import demos, sweep
+    from tdil_jax import demos, hparams, sweep
     from tdil_jax.tdil import make_tdil_trainer
     from conftest import tiny_cli, tiny_tdil
     demo = demos.load({demo!r}, 1, obs_size=2, action_size=2)
@@ -236,13 +236,13 @@ def test_parse_sweep():
 
 def test_learning_rate_sweep_sets_optimiser_states(batched):
     s = batched["init"]
-    for field, (outer, attr) in sweep.LR_FIELDS.items():
-        if field == "gail_lr":
-            continue
+    paths = hparams.lr_state_paths(s)   # every optimiser of the state (GAIL's is off: beta = 0)
+    assert sorted(paths) == sorted(set(hparams.of_kind("lr")) - {"gail_lr"})
+    for field, path in paths.items():
         vals = [1e-4 * (i + 1) for i in range(R)]
         s2 = sweep.apply_sweep(s, field, vals)
         np.testing.assert_allclose(sweep.swept_values(s2, field), vals, rtol=1e-6)
-        assert getattr(getattr(s2, outer), attr).hyperparams["learning_rate"].shape == (R,)
+        assert hparams.get_path(s2, path).hyperparams["learning_rate"].shape == (R,)
     s2 = sweep.apply_sweep(s, "gamma", [0.9, 0.95, 0.97, 0.99])
     np.testing.assert_allclose(np.asarray(s2.hparams["gamma"]), [0.9, 0.95, 0.97, 0.99], rtol=1e-6)
     np.testing.assert_allclose(np.asarray(s2.hparams["tau"]), np.asarray(s.hparams["tau"]))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from tdil_jax.trainer import Trainer, build_trainer, make_base
+from tdil_jax.trainer import Trainer, UpdateCarry, build_trainer, make_base
 from tdil_jax.types import expert_data, sample_expert
 
 
@@ -19,10 +19,9 @@ def make_bc_trainer(cfg, demo, env=None) -> Trainer:
     expert0 = expert_data(demo)
     B = cfg.batch_size
 
-    def update(carry, k):
-        sac_state, expert, buf, hp = carry
-        batch = sample_expert(expert, k, B)
-        sac_state, m = sac.bc_step(sac_state, batch.obs, batch.action, jnp.float32(1.0))
-        return (sac_state, expert, buf, hp), m
+    def update(c: UpdateCarry, k):
+        batch = sample_expert(c.extra, k, B)   # extra: the demo (ExpertData)
+        sac_state, m = sac.bc_step(c.sac, batch.obs, batch.action, jnp.float32(1.0))
+        return c._replace(sac=sac_state), m
 
-    return build_trainer(cfg, env, benv, sac, update, init_extra=lambda k: expert0)
+    return build_trainer(cfg, env, benv, sac, update, "bc", init_extra=lambda k: expert0)

@@ -20,15 +20,16 @@ from flax import struct
 from tdil_jax import buffer as buffer_lib
 from tdil_jax import discriminator as disc_lib
 from tdil_jax.networks import PairDiscriminator
+from tdil_jax.hparams import opt_state_of
 from tdil_jax.sac import adam, grad_step
-from tdil_jax.trainer import Trainer, build_trainer, make_base
+from tdil_jax.trainer import Trainer, UpdateCarry, build_trainer, make_base
 from tdil_jax.types import ExpertData, expert_data, sample_expert
 
 
 @struct.dataclass
 class GAILState:
-    gail_params: Any      # names shared with TDIL's state, so `--sweep gail_lr=...` finds them
-    gail_opt_state: Any
+    gail_params: Any
+    gail_opt_state: Any = opt_state_of("gail_lr")
     expert: ExpertData
 
 
@@ -48,8 +49,8 @@ def make_gail_trainer(cfg, demo, env=None) -> Trainer:
         params = net.init(key, jnp.zeros((1, benv.obs_size)), jnp.zeros((1, benv.action_size)))
         return GAILState(gail_params=params, gail_opt_state=opt.init(params), expert=expert0)
 
-    def update(carry, k):
-        sac_state, g, buf, hp = carry
+    def update(c: UpdateCarry, k):
+        g, buf = c.extra, c.buffer
         k_dagent, k_dexpert, k_batch, k_sac = jax.random.split(k, 4)
         agent, expert = buffer_lib.sample(buf, k_dagent, B), sample_expert(g.expert, k_dexpert, B)
 
@@ -60,7 +61,7 @@ def make_gail_trainer(cfg, demo, env=None) -> Trainer:
         g = g.replace(gail_params=params, gail_opt_state=opt_state)
         batch = buffer_lib.sample(buf, k_batch, B)
         reward = gail_reward(net.apply(params, batch.obs, batch.action))
-        sac_state, m = sac.update(sac_state, batch.replace(reward=reward), k_sac, hp)
-        return (sac_state, g, buf, hp), {**m, **m_d, "reward/agent": jnp.mean(reward)}
+        sac_state, m = sac.update(c.sac, batch.replace(reward=reward), k_sac, c.hparams)
+        return c._replace(sac=sac_state, extra=g), {**m, **m_d, "reward/agent": jnp.mean(reward)}
 
-    return build_trainer(cfg, env, benv, sac, update, init_extra=init_extra)
+    return build_trainer(cfg, env, benv, sac, update, "gail", init_extra=init_extra)

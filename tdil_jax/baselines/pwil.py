@@ -79,6 +79,5 @@ def make_pwil_trainer(cfg, demo, env=None) -> Trainer:
         remaining = jnp.where(done[:, None], full[None], remaining)   # a new episode starts
         return p.replace(remaining=remaining), tr.replace(reward=reward)
 
-    hparams = {"pwil_scale": jnp.float32(cfg.pwil_scale), "pwil_sharpness": jnp.float32(cfg.pwil_sharpness)}
-    return build_trainer(cfg, env, benv, sac, sac_update(sac, cfg.batch_size), init_extra=init_extra,
-                         extra_hparams=hparams, on_transition=on_transition)
+    return build_trainer(cfg, env, benv, sac, sac_update(sac, cfg.batch_size), "pwil", init_extra=init_extra,
+                         on_transition=on_transition)
