@@ -52,7 +52,7 @@ def tuple_fields() -> tuple[str, ...]:
     return tuple(n for n in sweepable() if isinstance(dynamic_fields()[n].default, tuple))
 
 
-def missing(cfg: Config, name: str) -> Optional[str]:
+def why_absent(cfg: Config, name: str) -> Optional[str]:
     """Why `cfg`'s program has no `name` (its `when` condition fails), or None."""
     when = declaration(name)["when"]
     return None if when is None or getattr(cfg, when[0]) else when[1]
@@ -64,7 +64,7 @@ def build(cfg: Config, learner: str) -> Hparams:
         raise ValueError(f"unknown learner {learner!r}; known: {', '.join(LEARNERS)}")
     return {n: jnp.asarray(getattr(cfg, declaration(n)["value"] or n), jnp.float32)
             for n in of_kind("hparam")
-            if learner in declaration(n)["reads"] and missing(cfg, n) is None}
+            if learner in declaration(n)["reads"] and why_absent(cfg, n) is None}
 
 
 # --- learning rates ---------------------------------------------------------------------

@@ -172,7 +172,7 @@ def sweep_config(cfg: Config, field: str, values: Sequence[float]) -> Config:
         dataclasses.replace(cfg, **{field: tuple(v) if field in TUPLE_FIELDS else float(v)})
     if hparams_lib.declaration(field)["switch"]:
         cfg = dataclasses.replace(cfg, **{field: float(max(values))})
-    why = hparams_lib.missing(cfg, field)
+    why = hparams_lib.why_absent(cfg, field)
     if why is not None:
         raise ConfigError(f"cannot sweep '{field}' with this config: {why}")
     return cfg

@@ -42,6 +42,12 @@ def test_every_dynamic_field_is_declared_once():
     assert set(sweep.SWEEPABLE) == set(hparams.of_kind("hparam")) | set(hparams.of_kind("lr"))
     for algo in ALGOS:
         assert hparams.sweepable(algo) == tuple(n for n in sweep.SWEEPABLE if algo in dyn[n].metadata["reads"])
+    # `reads` and `when` decide per config: BC reads no SAC coefficient; GAIL always has its optimiser
+    with pytest.raises(ConfigError, match="--algo bc"):
+        sweep.sweep_config(tiny_tdil(algo="bc"), "gamma", [0.9])
+    assert sweep.sweep_config(tiny_tdil(algo="gail"), "gail_lr", [1e-3, 1e-4]).algo == "gail"
+    with pytest.raises(ConfigError, match="no GAIL discriminator"):
+        sweep.sweep_config(tiny_tdil(), "gail_lr", [1e-3])
     with pytest.raises(TypeError, match="_hp, _lr or _fixed"):   # a new dynamic field must say which
         config._f(1.0, "an undeclared dynamic setting")
     for f in dataclasses.fields(Config):
@@ -75,7 +81,7 @@ def test_the_program_reads_exactly_the_declared_settings(learner, point_demo_pat
     demo = demos.load(point_demo_path, 1, obs_size=2, action_size=2)
     tr = _trainer(learner, demo)
     cfg, state = tr.cfg, jax.eval_shape(tr.init, jax.random.PRNGKey(0))
-    reads = {n for n in hparams.sweepable(learner)}
+    reads = set(hparams.sweepable(learner))
     # the Hparams hold every coefficient the learner reads (all switches on), nothing else;
     # every learning rate it reads has its optimiser state in the train state
     assert set(state.hparams) == reads & set(hparams.of_kind("hparam"))
