@@ -46,6 +46,12 @@ class Checkpointer:
     def all_steps(self) -> list[int]:
         return list(self._mngr.all_steps())
 
+    def prune(self, keep: Optional[int]) -> None:
+        """Deletes all but the newest `keep` checkpoints (None: keeps all)."""
+        if keep is not None:
+            for step in sorted(self.all_steps())[:-keep]:
+                self._mngr.delete(step)
+
     def restore(self, step: Optional[int], like: Any) -> Any:
         """Restores `step` (latest if None) into the structure, shapes and dtypes of `like`."""
         step = self.latest_step() if step is None else step
