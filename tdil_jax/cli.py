@@ -138,7 +138,7 @@ def resume_config(run_dir: str, steps: int | None = None, expect_algo=None):
 
     run = Path(run_dir)
     f = run / "config.json"
-    if not f.is_file() or not (run / "checkpoints").is_dir():
+    if not f.is_file() or not ((run / "checkpoints").is_dir() or any(run.glob("run*/checkpoints"))):
         raise UsageError(f"--resume {str(run)!r}: not a run directory (no config.json and checkpoints/); "
                          f"pass the --out of an earlier run")
     try:

@@ -3,6 +3,7 @@
     python -m tdil_jax.evaluate runs/hopper-tdil+bc-seed0                   # last policy
     python -m tdil_jax.evaluate RUN_DIR --which blind --episodes 20
     python -m tdil_jax.evaluate RUN_DIR --which oracle --video hopper.mp4   # MUJOCO_GL=egl
+    python -m tdil_jax.evaluate SWEEP_DIR --run 3 --which blind            # run 3 of --seeds/--sweep
 
 Episodes start with the run's `eval_random_steps` random actions (door: 5, as the paper
 evaluates); envs with a success signal also report the success rate.
@@ -11,6 +12,7 @@ evaluates); envs with a success signal also report the success rate.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -35,14 +37,17 @@ from tdil_jax.sac import SAC
 WHICH = ("last", "oracle", "blind")
 
 
-def load_selected(run_dir: Path, which: str, cfg, obs_size: int, action_size: int):
-    """The params saved for `which` (actor, and the discriminator for TDIL runs) and their step."""
+def load_selected(run_dir: Path, which: str, cfg, obs_size: int, action_size: int, run=None):
+    """The params saved for `which` (actor, and the discriminator for TDIL runs) and their step;
+    in a --seeds/--sweep directory, those of run `run` (its id, the `seed` of its metrics rows)."""
     if which not in WHICH:
         raise cli.UsageError(f"--which {which!r}: choose one of {', '.join(WHICH)}")
-    algo = json.loads((run_dir / "config.json").read_text()).get("algo")
+    saved = json.loads((run_dir / "config.json").read_text())
+    algo, runs = saved.get("algo"), saved.get("runs")
     if which == "blind" and algo not in VARIANTS:
         raise cli.UsageError(f"--which blind: the {algo!r} run in {str(run_dir)!r} has no blind selection "
                              f"(it scores policies with TDIL's discriminator); use --which last or oracle")
+    pos = _run_position(run_dir, runs, run)
     d = run_dir / f"best_{which}"
     ckpt = Checkpointer(d, keep=1)
     step = ckpt.latest_step()
@@ -53,7 +58,45 @@ def load_selected(run_dir: Path, which: str, cfg, obs_size: int, action_size: in
     if algo in VARIANTS:  # TDIL runs keep the discriminator that scored the policy
         z = jnp.zeros((1, obs_size))
         like["disc"] = PairDiscriminator(tuple(cfg.disc_hidden_sizes)).init(jax.random.PRNGKey(0), z, z)
-    return sac, ckpt.restore(step, like), step
+    if pos is None:
+        return sac, ckpt.restore(step, like), step
+    # a sweep keeps every run's selected model stacked, with the step each was selected at
+    like = jax.tree_util.tree_map(lambda x: jnp.zeros((len(runs), *x.shape), x.dtype), like)
+    got = ckpt.restore(step, {**like, "env_steps": jnp.zeros(len(runs), jnp.int32)})
+    step = int(got.pop("env_steps")[pos])
+    if step < 0:
+        raise cli.UsageError(f"no '{which}' policy for run {run} under {str(run_dir)!r} (it has not been "
+                             f"selected yet)")
+    return sac, jax.tree_util.tree_map(lambda x: x[pos], got), step
+
+
+def _run_position(run_dir: Path, runs, run):
+    """Where run id `run` sits along a sweep's run axis (None for a single run)."""
+    if runs is None:
+        if run is not None:
+            raise cli.UsageError(f"--run {run}: {str(run_dir)!r} holds a single run; drop --run")
+        return None
+    ids = [r["run"] for r in runs]
+    if run is None or run not in ids:
+        got = "" if run is None else f"--run {run}: no such run; "
+        raise cli.UsageError(f"{got}{str(run_dir)!r} holds the runs {ids[0]}..{ids[-1]} of a --seeds/--sweep "
+                             f"program; choose one with --run I (the `seed` of its metrics rows)")
+    return ids.index(run)
+
+
+def run_config(cfg, run_dir: Path, run):
+    """The config of run `run` of a sweep (its seed and swept value); `cfg` for a single run."""
+    saved = json.loads((run_dir / "config.json").read_text())
+    if run is None or "runs" not in saved:
+        return cfg
+    entry = next((r for r in saved["runs"] if r["run"] == run), None)
+    if entry is None:
+        return cfg  # load_selected names the problem
+    change = {"seed": entry["seed"]}
+    if saved.get("sweep") is not None:
+        field, v = saved["sweep"]["field"], entry["value"]
+        change[field] = tuple(v) if isinstance(v, list) else v
+    return dataclasses.replace(cfg, **change)
 
 
 def main(argv=None) -> int:
@@ -61,6 +104,8 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir")
     p.add_argument("--which", default="last", help="last | oracle | blind")
+    p.add_argument("--run", type=int, default=None, metavar="I",
+                   help="in a --seeds/--sweep directory: the run to evaluate (the `seed` of its metrics rows)")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--video", default=None, metavar="FILE.mp4", help="write a rendered rollout")
@@ -78,7 +123,8 @@ def _main(args) -> int:
     cfg, run = cli.resume_config(args.run_dir)
     env = make_env(cfg.env)
     b = BatchedEnv(env, 1, cfg.episode_length)
-    sac, params, step = load_selected(run, args.which, cfg, b.obs_size, b.action_size)
+    sac, params, step = load_selected(run, args.which, cfg, b.obs_size, b.action_size, args.run)
+    cfg = run_config(cfg, run, args.run)  # a sweep's run: its own seed and swept value
     score_fn, score_params, expert_score = None, None, None
     if "disc" in params:
         from tdil_jax.tdil import TDIL
@@ -94,7 +140,8 @@ def _main(args) -> int:
         ev["expert_score"] = expert_score
     row = eval_row(ev)
     rets = np.asarray(ev["return"])
-    result = {"run_dir": str(run), "which": args.which, "env_steps": step, "episodes": args.episodes,
+    result = {"run_dir": str(run), **({} if args.run is None else {"run": args.run}), "which": args.which,
+              "env_steps": step, "episodes": args.episodes,
               "seed": args.seed, "returns": rets.tolist(), "mean_return": row["eval/return"],
               "std_return": row["eval/return_std"]}
     succ = ""

@@ -13,10 +13,10 @@ written w1/w2/..., e.g. --sweep multistep_weights=1/0/0,0.5/0.3/0.2) and the lea
 which sit in the optax `inject_hyperparams` states. Static fields (shapes, loop lengths,
 switches) change the compiled program: run them as separate programs (launch/static_sweep.sh).
 
-`run_sweep` is the host loop of the `--seeds/--sweep` command line: modelled on loop.run
-(chunks, evaluations, metrics rows with `seed=` the run index, a checkpoint per run under
-out/run{i}/checkpoints) and a results table (results.json) of mean +- std over seeds per
-sweep value.
+`run_sweep` is the program of the `--seeds/--sweep` command line: `loop.run` drives the
+batched trainer (one metrics row per run and chunk with `seed=` the run's id, a checkpoint
+per run under out/run{i}/checkpoints, stacked selected models, resume), then the results
+table (results.json) of mean +- std over seeds per sweep value.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-import time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple, Optional, Sequence
 
@@ -33,9 +32,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from tdil_jax import hparams as hparams_lib
+from tdil_jax import loop
+from tdil_jax.algorithms import make_trainer
 from tdil_jax.config import Config, ConfigError
+from tdil_jax.demos import load_for
+from tdil_jax.io import write_json
+from tdil_jax.logger import read_jsonl
+from tdil_jax.loop import decrease_ratio, run_slice  # noqa: F401 (run_slice: part of this module's API)
+from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY
+from tdil_jax.plots import plot_curves
 from tdil_jax.trainer import iterations_done
-from tdil_jax.metrics import SUCCESS_KEY
 
 # what one program may vary per run, all derived from config.py's declarations
 SWEEPABLE = hparams_lib.sweepable()
@@ -246,10 +252,6 @@ def shard_runs(states, devices=None):
     return jax.device_put(states, NamedSharding(mesh, P("runs")))
 
 
-def run_slice(states, i: int):
-    return jax.tree_util.tree_map(lambda x: x[i], states)
-
-
 # --- results ---------------------------------------------------------------------------
 
 def run_returns(rows: list[dict], demo_return: float, blind_key: str = "eval/relative_reward") -> dict:
@@ -262,8 +264,6 @@ def run_returns(rows: list[dict], demo_return: float, blind_key: str = "eval/rel
     scored = [r for r in ev if r.get(blind_key) is not None and np.isfinite(r[blind_key])]
     blind_row = max(scored, key=lambda r: r[blind_key]) if scored else None  # first max wins
     blind = None if blind_row is None else blind_row["eval/return"]
-    from tdil_jax.loop import decrease_ratio
-
     out = {"final_return": final, "oracle_return": oracle, "blind_return": blind,
            "blind_env_steps": None if blind_row is None else blind_row["env_steps"],
            "blind_decrease_ratio": decrease_ratio(blind, oracle)}
@@ -316,28 +316,33 @@ def format_table(table: list[dict], field: Optional[str]) -> str:
     return "\n".join(lines)
 
 
-# --- the host loop ---------------------------------------------------------------------
+# --- the command line's program --------------------------------------------------------
+
+def saved_sweep(saved: dict) -> tuple[int, Optional[tuple]]:
+    """(seeds, (field, values) or None) of the sweep whose config.json is `saved`."""
+    sw = saved.get("sweep")
+    if sw is None:
+        return int(saved["seeds"]), None
+    field = sw["field"]
+    return int(saved["seeds"]), (field, [tuple(v) if field in TUPLE_FIELDS else v for v in sw["values"]])
+
 
 def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple] = None,
-              quiet: bool = False, env_and_demo=None, devices=None) -> dict:
-    """Trains seeds x len(values) TDIL runs in one program; returns the results dict.
+              quiet: bool = False, env_and_demo=None, devices=None, *, resume: bool = False,
+              deadline_s: Optional[float] = None, batched: Optional[BatchedTrainer] = None) -> dict:
+    """Trains seeds x len(values) runs of `cfg.algo` in one program (`loop.run` over the run
+    axis: metrics, resume, selected models, deadline and NaN guard as for one run); writes
+    and returns the results table (results.json).
 
     Run i has sweep value values[i // seeds] and seed cfg.seed + i % seeds: its training
     key is PRNGKey(that seed) and its evaluation keys are `loop.eval_key(that seed, step)`,
     exactly those of the single run with `--seed` that seed (see `run_seeds`). Metrics rows
     carry seed=i (the run index) and the swept value as `sweep/<field>`; `runs` in
-    config.json / results.json gives each run's seed. With several processes
+    config.json / results.json gives each run's seed. `resume` continues the sweep in
+    out_dir from the newest checkpoint all its runs hold. With several processes
     (jax.distributed), each process trains its own block of runs of the global
-    R x process_count under out/process{p}, process p on seeds cfg.seed + p*seeds + ...."""
-    from tdil_jax.algorithms import make_trainer
-    from tdil_jax.checkpoint import Checkpointer
-    from tdil_jax.demos import load_for
-    from tdil_jax.io import write_json
-    from tdil_jax.logger import MetricsLogger, Progress
-    from tdil_jax.loop import BLIND_KEY, FORMAT_VERSION, RunDirError, eval_key
-    from tdil_jax.metrics import eval_row
-    from tdil_jax.plots import plot_curves
-
+    R x process_count under out/process{p}, process p on seeds cfg.seed + p*seeds + ....
+    `batched` is an already compiled `make_batched(make_trainer(cfg, ...), R)` to reuse."""
     if not isinstance(seeds, int) or seeds < 1:
         raise ConfigError(f"--seeds {seeds!r}: must be a positive integer")
     if sweep is None:
@@ -354,106 +359,60 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
     out = Path(out_dir)
     if n_proc > 1:
         out = out / f"process{proc}"
-    out.mkdir(parents=True, exist_ok=True)
-    if any(d.is_dir() and any(d.iterdir()) for d in out.glob("run*/checkpoints")):
-        raise RunDirError(f"directory {str(out)!r} already holds sweep checkpoints; choose another --out")
     run_ids = [proc * R + i for i in range(R)]
     env, demo = env_and_demo or load_for(cfg)
     demo_return = float(np.mean(demo.episode_return))
-    trainer = make_trainer(cfg, demo, env)
-    bt = make_batched(trainer, R)
+    if batched is None:
+        batched = make_batched(make_trainer(cfg, demo, env), R)
+    elif batched.num_runs != R or batched.trainer.cfg != cfg:
+        raise ValueError("run_sweep: `batched` was built for another config or number of runs")
     seed_of = run_seeds(cfg.seed, seeds, len(values), proc)
     runs = [{"run": run_ids[i], "seed_index": i % seeds, "seed": seed_of[i], "value": values[i // seeds]}
             for i in range(R)]
-    write_json(out / "config.json", {"format_version": FORMAT_VERSION, "config": cfg.to_dict(),
-                                     "algo": cfg.method, "demo_return": demo_return,
-                                     "demo": cfg.demo or f"shipped:{cfg.env}", "seeds": seeds,
-                                     "sweep": None if field is None else {"field": field, "values": values},
-                                     "runs": runs})
 
-    t_start = time.time()
-    states = bt.init(seed_keys(seed_of))
-    if field is not None:
-        states = apply_sweep(states, field, [values[i // seeds] for i in range(R)])
-    if n_dev > 1 or devices is not None:
-        states = shard_runs(states, devices)
-    states = bt.prefill(states)
-    jax.block_until_ready(states)
-    ckpts = [Checkpointer(out / f"run{run_ids[i]}" / "checkpoints", keep=cfg.keep_checkpoints)
-             for i in range(R)]
-    logger = MetricsLogger(out)
-    total = cfg.warmup_iterations * cfg.num_envs + cfg.num_chunks * cfg.chunk_env_steps
-    evals_every = cfg.eval_every // cfg.chunk_env_steps
-    last_ckpt = int(states.env_steps[0])
-    compile_s, nonfinite = 0.0, set()
-    rows: list[dict] = []
-    with Progress(total, quiet=quiet) as bar:
-        bar.update(last_ckpt)
-        for c in range(cfg.num_chunks):
-            t0 = time.time()
-            states, metrics = bt.train_chunk(states)
-            metrics = jax.device_get(metrics)
-            steps = int(jax.device_get(states.env_steps[0]))
-            grad_steps = int(jax.device_get(states.grad_steps[0]))
-            if c == 0:
-                compile_s = time.time() - t0
-            last = c == cfg.num_chunks - 1
-            ev = None
-            if (c + 1) % evals_every == 0 or last or c == 0:
-                ev_keys = jnp.stack([eval_key(sd, steps) for sd in seed_of])
-                ev = jax.device_get(bt.evaluate(states, ev_keys))
-            now = time.time() - t_start
-            for i in range(R):
-                row = {"env_steps": steps, "grad_steps": grad_steps, "time_s": now,
-                       **{k: float(v[i]) for k, v in metrics.items()}}
-                if field is not None:
-                    row.update(_value_columns(field, values[i // seeds]))
-                bad = [k for k in metrics if k != "train/return" and not np.isfinite(row[k])]
-                if bad and i not in nonfinite:
-                    nonfinite.add(i)
-                    print(f"warning: run {run_ids[i]}: non-finite {', '.join(bad)} in chunk {c} "
-                          f"(env step {steps}); the other runs go on", file=sys.stderr)
-                if ev is not None:
-                    row.update(eval_row({k: v[i] for k, v in ev.items()}, demo_return))
-                logger.write(steps, row, seed=run_ids[i])
-                rows.append({**row, "seed": run_ids[i], "step": steps})
-            if steps - last_ckpt >= cfg.checkpoint_every or last:
-                saved = states if cfg.checkpoint_buffer else states.replace(buffer=None)
-                for i in range(R):
-                    ckpts[i].save(steps, run_slice(saved, i))
-                last_ckpt = steps
-            if ev is not None:
-                rets = [r["eval/return"] for r in rows[-R:]]
-                bar.update(steps, ret=float(np.mean(rets)))
-            else:
-                bar.update(steps)
-    logger.close()
-    for ck in ckpts:
-        ck.close()
-    wall = time.time() - t_start
-    ev_rows = [r for r in rows if "eval/return" in r]
+    def init():
+        states = batched.init(seed_keys(seed_of))
+        if field is not None:
+            states = apply_sweep(states, field, [values[i // seeds] for i in range(R)])
+        return place(states)
+
+    def place(states):
+        if n_dev > 1 or devices is not None:
+            return shard_runs(states, devices)
+        # one device: every leaf uncommitted, as init leaves them (apply_sweep commits the few it
+        # sets), so fresh, swept and restored states run one compiled program
+        return jax.tree_util.tree_map(
+            lambda x: jnp.asarray(np.asarray(x)) if getattr(x, "committed", False) else x, states)
+
+    columns = [{} if field is None else _value_columns(field, values[i // seeds]) for i in range(R)]
+    res = loop.run(batched.trainer, out, runs=loop.Runs(batched, seed_of, run_ids, columns, init, place),
+                   resume=resume, quiet=quiet, demo_return=demo_return, deadline_s=deadline_s,
+                   plot_keys=("eval/normalized_return", "eval/relative_reward"),
+                   references={"eval/normalized_return": 1.0},
+                   title=f"{cfg.env}: {R} runs" + ("" if field is None else f", sweep over {field}"),
+                   run_info={"algo": cfg.method, "demo_return": demo_return,
+                             "demo": cfg.demo or f"shipped:{cfg.env}", "seeds": seeds,
+                             "sweep": None if field is None else {"field": field, "values": values},
+                             "runs": runs})
+    ev_rows = [r for r in read_jsonl(out / "metrics.jsonl") if "eval/return" in r]
     table = summarize(ev_rows, runs, demo_return, field)
     results = {"env": cfg.env, "variant": cfg.method, "algo": cfg.algo, "demo_return": demo_return, "seeds": seeds,
-               "sweep_field": field, "values": values, "num_runs": R, "env_steps": steps,
-               "wall_clock_s": wall, "compile_s": compile_s,
+               "sweep_field": field, "values": values, "num_runs": R,
+               "env_steps": int(jax.device_get(res.state.env_steps)[0]),
+               "wall_clock_s": res.wall_clock_s, "compile_s": res.compile_s,
                "devices": [str(d) for d in (jax.local_devices() if devices is None else devices)],
                "device_kind": str(jax.local_devices()[0].device_kind),
                "normalized_by": "demo return", "blind_key": BLIND_KEY,
                "table": table, "runs": runs, "preset": cfg.preset, "config": cfg.to_dict()}
     write_json(out / "results.json", results)
-    if ev_rows:
-        plot_curves(ev_rows, out / "learning_curve.png", x="env_steps",
-                    ys=("eval/normalized_return", "eval/relative_reward", SUCCESS_KEY),
-                    title=f"{cfg.env}: {R} runs" + ("" if field is None else f", sweep over {field}"),
-                    reference={"eval/normalized_return": 1.0})
-        if field is not None and len(values) > 1:  # one figure per value: its seeds and their mean
-            for v in values:
-                ids = {run["run"] for run in runs if run["value"] == v}
-                mine = [r for r in ev_rows if r["seed"] in ids]
-                plot_curves(mine, out / f"learning_curve_{field}={format_value(v, '_')}.png", x="env_steps",
-                            ys=("eval/normalized_return", "eval/relative_reward", SUCCESS_KEY),
-                            title=f"{cfg.env}: {field}={format_value(v)}, {seeds} seeds",
-                            reference={"eval/normalized_return": 1.0})
+    if field is not None and len(values) > 1 and ev_rows:  # one figure per value: its seeds and their mean
+        for v in values:
+            ids = {run["run"] for run in runs if run["value"] == v}
+            mine = [r for r in ev_rows if r["seed"] in ids]
+            plot_curves(mine, out / f"learning_curve_{field}={format_value(v, '_')}.png", x="env_steps",
+                        ys=("eval/normalized_return", "eval/relative_reward", SUCCESS_KEY),
+                        title=f"{cfg.env}: {field}={format_value(v)}, {seeds} seeds",
+                        reference={"eval/normalized_return": 1.0})
     text = format_table(table, field)
     results["table_text"] = text
     print(f"normalised returns (by the demo's return {demo_return:.1f}), mean ± std over seeds:\n{text}",

@@ -7,12 +7,14 @@
 
 Writes under --out: metrics.jsonl / metrics.csv / tb/, learning_curve.png, a policy
 checkpoint at each evaluation (policies/), full-state checkpoints (checkpoints/),
-config.json and summary.json.
+config.json and summary.json. `--seeds N` / `--sweep FIELD=...` train N seeds (x the values)
+in one program (tdil_jax.sweep); `--resume` continues either kind of run directory.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -113,7 +115,7 @@ def _main(args) -> int:
                                  f"under a cluster manager (see launch/slurm_sweep.sh) or drop --distributed") from None
     if args.resume:
         cli.refuse_config_flags_with_resume(args)
-    if args.seeds is not None or args.sweep is not None:
+    if args.seeds is not None or args.sweep is not None or (args.resume and _is_sweep(args.resume)):
         return _main_sweep(args)
     extra = _overrides(args)
     if args.resume:
@@ -137,29 +139,42 @@ def _main(args) -> int:
     return 0
 
 
+def _is_sweep(run_dir: str) -> bool:
+    """Whether `run_dir` holds a --seeds/--sweep program (its config.json lists its runs)."""
+    try:
+        return "runs" in json.loads((Path(run_dir) / "config.json").read_text())
+    except (OSError, ValueError, TypeError):
+        return False  # resume_config says what is wrong with it
+
+
 def _main_sweep(args) -> int:
-    """--seeds / --sweep: seeds x values runs in one program (tdil_jax.sweep.run_sweep)."""
+    """--seeds / --sweep: seeds x values runs in one program (tdil_jax.sweep.run_sweep); with
+    --resume, such a program continued from its last checkpoint."""
     from tdil_jax import sweep
 
     if args.resume:
-        raise cli.UsageError("--resume continues one run; it cannot be combined with --seeds/--sweep")
-    seeds = 1 if args.seeds is None else args.seeds
-    if seeds < 1:
-        raise cli.UsageError(f"--seeds {seeds}: must be at least 1")
-    cfg = cli.config_from_args(args, _overrides(args))
-    parsed = None if args.sweep is None else sweep.parse_sweep(args.sweep)  # refuse before compiling
+        cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=RESUMABLE)
+        seeds, parsed = sweep.saved_sweep(json.loads((out / "config.json").read_text()))
+    else:
+        seeds = 1 if args.seeds is None else args.seeds
+        if seeds < 1:
+            raise cli.UsageError(f"--seeds {seeds}: must be at least 1")
+        cfg = cli.config_from_args(args, _overrides(args))
+        parsed = None if args.sweep is None else sweep.parse_sweep(args.sweep)  # refuse before compiling
     if parsed is not None:
         cfg = sweep.sweep_config(cfg, *parsed)
     tag = "" if parsed is None else f"-{parsed[0]}"
-    out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seeds{seeds}{tag}")
+    if not args.resume:
+        out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seeds{seeds}{tag}")
     env_and_demo = demos.load_for(cfg)
     cli.check_writable(out)
     n_runs = seeds * (1 if parsed is None else len(parsed[1]))
-    print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {n_runs} runs ({seeds} seeds"
-          f"{'' if parsed is None else f' x {parsed[0]}=' + ','.join(f'{v:g}' for v in parsed[1])}) in one "
+    values = "" if parsed is None else f" x {parsed[0]}=" + ",".join(sweep.format_value(v) for v in parsed[1])
+    print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {n_runs} runs ({seeds} seeds{values}) in one "
           f"program, {cfg.total_env_steps:,} env steps each -> {out}", file=sys.stderr)
     print_cpu_note(cfg, env_and_demo, args.cpu)
-    sweep.run_sweep(cfg, out, seeds=seeds, sweep=parsed, quiet=args.quiet, env_and_demo=env_and_demo)
+    sweep.run_sweep(cfg, out, seeds=seeds, sweep=parsed, quiet=args.quiet, env_and_demo=env_and_demo,
+                    resume=bool(args.resume))
     return 0
 
 
