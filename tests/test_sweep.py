@@ -2,6 +2,7 @@
 sharded == unsharded (4 simulated host devices, in a subprocess), static sweeps refused,
 per-run sweep values, and the --seeds command line."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -385,3 +386,150 @@ def test_cli_static_sweep_exits_2(point_demo_path, tmp_path, capsys):
                "--seeds", "2", "--sweep", "batch_size=32,64"])
     err = capsys.readouterr().err
     assert rc == 2 and "batch_size" in err and "launch/" in err and len(err.strip().splitlines()) == 1
+
+
+# --- the sweep through loop.run: resume, selected models, NaN guard, evaluate ------------
+
+SWEEP_STEPS = 208                   # the warm-up and 2 chunks of 40 steps, evaluated after each
+SWEEP = ("alpha_pos", [0.9, 0.99])  # 2 seeds x 2 values: the R = 4 runs of the batched fixture
+
+
+def _sweep_program(batched, demo_path, **cfg_changes):
+    """The fixture's compiled program, for a config that differs only in what the host reads
+    (total_env_steps, checkpoint_every, the demo's path: the compiled chunk does not)."""
+    cfg = dataclasses.replace(batched["tr"].cfg, total_env_steps=SWEEP_STEPS, demo=str(demo_path),
+                              **cfg_changes)
+    bt = batched["bt"]
+    return cfg, bt._replace(trainer=bt.trainer._replace(cfg=cfg))
+
+
+@pytest.fixture(scope="module")
+def sweep_dirs(batched, demo, point_demo_path, tmp_path_factory):
+    """`--seeds 2 --sweep alpha_pos=0.9,0.99` through run_sweep: uninterrupted, and stopped
+    after its first chunk (a deadline of 0 s) then resumed in the same directory."""
+    cfg, bt = _sweep_program(batched, point_demo_path)
+    root = tmp_path_factory.mktemp("sweep_loop")
+    go = lambda name, **kw: sweep.run_sweep(cfg, root / name, seeds=2, sweep=SWEEP, quiet=True,
+                                            env_and_demo=(batched["tr"].env, demo), batched=bt, **kw)
+    straight = go("straight")
+    first = go("killed", deadline_s=0.0)
+    resumed = go("killed", resume=True)
+    assert bt.train_chunk._cache_size() == 1  # swept and restored states reuse the compiled chunk
+    return root / "straight", root / "killed", (straight, first, resumed)
+
+
+def _rows(run_dir):
+    return [{k: v for k, v in json.loads(l).items() if k != "time_s"}
+            for l in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def _raw_checkpoint(d, step=None):
+    from tdil_jax.checkpoint import Checkpointer
+
+    ck = Checkpointer(d, keep=None)
+    step = ck.latest_step() if step is None else step
+    got = {k: np.asarray(v) for k, v in ck._mngr.restore(step).items()}
+    ck.close()
+    return step, got
+
+
+def test_sweep_killed_and_resumed_equals_the_uninterrupted_sweep(sweep_dirs):
+    straight, killed, (res_s, res_first, res_k) = sweep_dirs
+    assert res_first["env_steps"] == 168 and res_k["env_steps"] == res_s["env_steps"] == SWEEP_STEPS
+    rows = _rows(straight)
+    assert len(rows) == 2 * R and {r["seed"] for r in rows} == set(range(R))
+    assert all("eval/relative_reward" in r and "sweep/alpha_pos" in r for r in rows)
+    assert _rows(killed) == rows                                    # every metrics row, bit for bit
+    for i in range(R):                                              # every leaf of every run's state
+        s1, a = _raw_checkpoint(straight / f"run{i}" / "checkpoints")
+        s2, b = _raw_checkpoint(killed / f"run{i}" / "checkpoints")
+        assert s1 == s2 == SWEEP_STEPS and a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"run {i} {k}")
+    # the stopped program kept its chunk-1 checkpoint and its selections carried over
+    assert [p.name for p in sorted((killed / "run0" / "checkpoints").iterdir()) if p.name.isdigit()] == ["168", "208"]
+    for f in ("selection.json",):
+        assert (killed / f).read_text() == (straight / f).read_text()
+    for kind in ("oracle", "blind", "last"):
+        sa, a = _raw_checkpoint(straight / f"best_{kind}")
+        sb, b = _raw_checkpoint(killed / f"best_{kind}")
+        assert sa == sb and a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), kind
+    assert res_k["table"] == res_s["table"]
+
+
+def test_sweep_selects_each_runs_own_models(sweep_dirs, demo):
+    """Each run's best-blind model is its own policy of the step its relative reward peaked."""
+    from tdil_jax.checkpoint import Checkpointer
+
+    straight, _, _ = sweep_dirs
+    sel = json.loads((straight / "selection.json").read_text())
+    rows = [r for r in _rows(straight)]
+    assert len(sel) == R
+    for i in range(R):
+        mine = [r for r in rows if r["seed"] == i]
+        assert sel[i]["blind"]["env_steps"] == max(mine, key=lambda r: r["eval/relative_reward"])["env_steps"]
+        assert sel[i]["oracle"]["env_steps"] == max(mine, key=lambda r: r["eval/return"])["env_steps"]
+    _, blind = _raw_checkpoint(straight / "best_blind")
+    steps = blind.pop("leaf%05d" % (len(blind) - 1))      # env_steps: the last leaf
+    assert list(steps) == [sel[i]["blind"]["env_steps"] for i in range(R)]
+    pol = {s: _raw_checkpoint(straight / "policies", s)[1] for s in set(steps.tolist())}
+    for i in range(R):                                      # actor leaves come first, as in policies/
+        for k, v in pol[int(steps[i])].items():
+            np.testing.assert_array_equal(blind[k][i], v[i])
+
+
+def test_sweep_best_blind_checkpoint_loads_in_evaluate(sweep_dirs, capsys, tmp_path):
+    from tdil_jax import evaluate
+
+    _, killed, _ = sweep_dirs
+    sel = json.loads((killed / "selection.json").read_text())
+    out = tmp_path / "ev.json"
+    assert evaluate.main([str(killed), "--run", "3", "--which", "blind", "--episodes", "2",
+                          "--json", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert r["run"] == 3 and r["env_steps"] == sel[3]["blind"]["env_steps"] and len(r["returns"]) == 2
+    assert 0 < r["relative_reward"] and "relative reward" in capsys.readouterr().out
+    for argv in ([str(killed)], [str(killed), "--run", "7"]):   # a sweep needs a valid --run
+        assert evaluate.main(argv) == 2
+        assert "--run I" in capsys.readouterr().err
+
+
+def test_sweep_resume_from_the_command_line(sweep_dirs, point_demo_path, capsys):
+    """`train --resume SWEEP_DIR` finds the seeds and sweep in config.json (finished: nothing
+    left to train, the results are written again, the same)."""
+    from tdil_jax.train import main
+
+    _, killed, (_, _, res_k) = sweep_dirs
+    saved = json.loads((killed / "config.json").read_text())
+    assert sweep.saved_sweep(saved) == (2, SWEEP)
+    assert main(["--resume", str(killed), "--quiet"]) == 0
+    assert json.loads((killed / "results.json").read_text())["table"] == res_k["table"]
+    assert "4 runs (2 seeds x alpha_pos=0.9,0.99)" in capsys.readouterr().err
+
+
+def test_sweep_nan_guard_keeps_the_last_good_checkpoints(batched, demo, point_demo_path, tmp_path):
+    """Run 2 comes back from the second chunk with a NaN critic loss: the program stops
+    before checkpointing it, naming the run; every run's chunk-1 checkpoint is intact."""
+    import jax.numpy as jnp
+
+    from tdil_jax import loop
+
+    cfg, bt = _sweep_program(batched, point_demo_path, checkpoint_every=40)
+    calls = []
+
+    def chunk(states):
+        states, m = bt.train_chunk(states)
+        calls.append(1)
+        if len(calls) == 2:
+            m = {**m, "critic_loss": m["critic_loss"].at[2].set(jnp.nan)}
+        return states, m
+
+    with pytest.raises(FloatingPointError) as e:
+        sweep.run_sweep(cfg, tmp_path / "s", seeds=2, sweep=SWEEP, quiet=True,
+                        env_and_demo=(batched["tr"].env, demo), batched=bt._replace(train_chunk=chunk))
+    msg = str(e.value)
+    assert "critic_loss in run 2" in msg and "chunk 1 (env step 208)" in msg and "(env step 168)" in msg, msg
+    for i in range(R):
+        assert [p.name for p in (tmp_path / "s" / f"run{i}" / "checkpoints").iterdir() if p.name.isdigit()] == ["168"]
+    rows = _rows(tmp_path / "s")
+    assert len(rows) == 2 * R and np.isnan(rows[-2]["critic_loss"])  # the NaN chunk's rows are logged
