@@ -38,6 +38,7 @@ from tdil_jax.io import write_json
 from tdil_jax.logger import MetricsLogger, Progress
 from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.plots import plot_curves
+from tdil_jax.tdil import TDILState
 
 FORMAT_VERSION = 1
 KINDS = ("oracle", "blind", "last")  # the selected models
@@ -78,7 +79,7 @@ def eval_key(seed: int, env_steps: int):
 def selected_params(state) -> dict:
     """What a selected model keeps: the actor and, for TDIL, the discriminator that scored it."""
     out = {"actor": state.sac.actor_params}
-    if state.extra is not None and hasattr(state.extra, "disc_params"):
+    if isinstance(state.extra, TDILState):
         out["disc"] = state.extra.disc_params
     return out
 
