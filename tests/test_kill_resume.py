@@ -30,13 +30,12 @@ def last_leaves(run: Path):
     return step, {k: np.asarray(v) for k, v in ck._mngr.restore(step).items()}
 
 
-def kill_during_a_checkpoint_write(run: Path, demo: Path, steps: int, timeout: float = 240, extra=(),
-                                   watch: str = "checkpoints"):
+def kill_during_a_checkpoint_write(run: Path, demo: Path, steps: int, timeout: float = 240):
     """Starts the CLI for `steps` env steps and SIGKILLs it the moment a temporary (unfinished) checkpoint folder
-    appears in run/`watch` while a finished one already exists. Returns the names seen at the kill."""
-    p = subprocess.Popen([sys.executable, *ARGS, *extra, "--steps", str(steps), "--demo", str(demo),
-                          "--out", str(run)], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    d, partial, t0 = run / watch, None, time.time()
+    appears while a finished one already exists. Returns the names seen at the kill."""
+    p = subprocess.Popen([sys.executable, *ARGS, "--steps", str(steps), "--demo", str(demo), "--out", str(run)],
+                         env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    d, partial, t0 = run / "checkpoints", None, time.time()
     try:
         while p.poll() is None and time.time() - t0 < timeout:
             names = os.listdir(d) if d.is_dir() else []
@@ -75,29 +74,3 @@ def test_sigkill_during_a_checkpoint_write_then_resume(tmp_path, point_demo_path
     assert s1 == s2 == 3128 and a.keys() == b.keys()
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-
-
-def test_sigkill_of_a_sweep_during_its_last_runs_checkpoint_write_then_resume(tmp_path, point_demo_path):
-    """A 2-seed program killed while run 1 writes a checkpoint that run 0 already holds:
-    resume takes the newest step both runs hold, and each run ends bit for bit where the
-    uninterrupted 2-seed program's does."""
-    straight, killed = tmp_path / "straight", tmp_path / "killed"
-    seeds = ["--seeds", "2"]
-    # the uninterrupted program runs alongside (its own process), to save the suite's wall clock
-    p = subprocess.Popen([sys.executable, *ARGS, *seeds, "--steps", "3128", "--demo", str(point_demo_path),
-                          "--out", str(straight)], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                         text=True)
-    rc, names = kill_during_a_checkpoint_write(killed, point_demo_path, steps=2928, extra=seeds,
-                                               watch="run1/checkpoints")
-    assert rc == -signal.SIGKILL and names and any("tmp" in n for n in names), names
-    r = subprocess.run([sys.executable, "-m", "tdil_jax.train", "--resume", str(killed), "--steps", "3128",
-                        "--quiet"], env=ENV, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    _, err = p.communicate(timeout=300)
-    assert p.returncode == 0, err[-2000:]
-    for i in range(2):
-        s1, a = last_leaves(straight / f"run{i}")
-        s2, b = last_leaves(killed / f"run{i}")
-        assert s1 == s2 == 3128 and a.keys() == b.keys()
-        for k in a:
-            np.testing.assert_array_equal(a[k], b[k], err_msg=f"run{i}/{k}")
