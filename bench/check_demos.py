@@ -40,7 +40,7 @@ def check(name: str) -> dict:
     for i in range(d.num_episodes):
         e = d.episode(i)
         t0 = time.time()
-        nxt, rew = jax.device_get(replay(env, e["init_qpos"], e["init_qvel"], e["action"]))
+        nxt, rew = jax.device_get(replay(env, e["init_qpos"], e["init_qvel"], e["action"], e["init_task"]))
         diff = np.max(np.abs(np.asarray(nxt) - e["next_obs"]), axis=-1)
         over = np.nonzero(diff > 1e-2)[0]
         rows.append({

@@ -119,6 +119,7 @@ def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int) ->
     def run(key):
         state = env.reset(key)
         qpos, qvel = sim_state(state)
+        task = task_params(env, state)
 
         def body(state, _):
             action = policy_fn(actor_params, state.obs)
@@ -126,11 +127,11 @@ def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int) ->
             return nxt, (state.obs, action, nxt.reward, nxt.obs, nxt.done > 0.5)
 
         _, traj = jax.lax.scan(body, state, None, length=episode_length)
-        return qpos, qvel, traj
+        return qpos, qvel, task, traj
 
     episodes = []
     for key in keys:
-        qpos, qvel, (obs, action, reward, next_obs, term) = jax.device_get(run(key))
+        qpos, qvel, task, (obs, action, reward, next_obs, term) = jax.device_get(run(key))
         term = np.asarray(term)
         n = int(np.argmax(term)) + 1 if term.any() else episode_length
         truncated = np.zeros(n, bool)
@@ -142,29 +143,45 @@ def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int) ->
             "terminated": term[:n].astype(bool), "truncated": truncated,
             "init_qpos": np.asarray(qpos, np.float32).reshape(-1),
             "init_qvel": np.asarray(qvel, np.float32).reshape(-1),
+            "init_task": np.asarray(task, np.float32).reshape(-1),
         })
     return episodes
 
 
-def replay(env, qpos, qvel, actions):
-    """Re-simulates a recorded episode from its initial simulator state with its actions.
+def task_params(env, state) -> jax.Array:
+    """What `env.reset` drew beyond the simulator state (the door's position: `init_task` of a
+    demo); empty for envs that draw nothing else."""
+    f = getattr(env, "task_params", None)
+    return jnp.zeros((0,), jnp.float32) if f is None else f(state)
+
+
+def start_state(env, qpos, qvel, task=None):
+    """The env state a recorded episode began in: its (qpos, qvel) and, where the env draws
+    more at reset (the door's position), its `task_params`."""
+    state = env.reset(jax.random.PRNGKey(0))
+    state = state.replace(pipeline_state=env.pipeline_init(qpos, qvel))
+    if task is not None and np.size(task):
+        state = env.with_task_params(state, jnp.asarray(task))
+    return state
+
+
+def replay(env, qpos, qvel, actions, task=None):
+    """Re-simulates a recorded episode from its initial state (`start_state`) with its actions.
 
     Returns (next_obs [T, obs], reward [T]) for comparison with the recorded ones. The jitted
     replay is kept per env, so the episodes of one demo compile once."""
-    return _replay_fn(env)(jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(actions))
+    task = jnp.zeros((0,), jnp.float32) if task is None else jnp.asarray(task, jnp.float32)
+    return _replay_fn(env)(jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(actions), task)
 
 
 @functools.lru_cache(maxsize=8)
 def _replay_fn(env):
-    def run(qpos, qvel, actions):
-        state = env.reset(jax.random.PRNGKey(0))
-        state = state.replace(pipeline_state=env.pipeline_init(qpos, qvel))
-
+    def run(qpos, qvel, actions, task):
         def body(state, a):
             nxt = env.step(state, a)
             return nxt, (nxt.obs, nxt.reward)
 
-        return jax.lax.scan(body, state, actions)[1]
+        return jax.lax.scan(body, start_state(env, qpos, qvel, task), actions)[1]
 
     return jax.jit(run)
 

@@ -162,6 +162,22 @@ def test_zero_size_qpos(tmp_path, episodes):
     npz, _ = demos.save(tmp_path / "d", episodes, {"env": "grid"})
     demo = demos.load(npz, 3)
     assert demo.init_qpos.shape == (3, 0) and demo.init_qvel.shape == (3, 0)
+    assert demo.init_task.shape == (3, 0)
+
+
+def test_init_task_is_kept_and_optional_in_older_files(tmp_path, episodes):
+    """`init_task` (what a reset draws beyond qpos/qvel) round-trips; a file written before it
+    existed loads with an empty one; one row per episode is required."""
+    for i, ep in enumerate(episodes):
+        ep["init_task"] = np.full(3, i, np.float32)
+    npz, _ = demos.save(tmp_path / "d", episodes, {"env": "door"})
+    np.testing.assert_array_equal(demos.load(npz, 3).init_task, np.repeat(np.arange(3.0), 3).reshape(3, 3))
+    arrays = dict(np.load(npz))
+    np.savez(tmp_path / "old.npz", **{k: v for k, v in arrays.items() if k != "init_task"})
+    assert demos.load(tmp_path / "old.npz", 3).init_task.shape == (3, 0)
+    np.savez(tmp_path / "bad.npz", **{**arrays, "init_task": arrays["init_task"][:2]})
+    with pytest.raises(demos.DemoError, match="'init_task' has shape"):
+        demos.load(tmp_path / "bad.npz")
 
 
 # ----------------------------------------------------------------------------- loading from the package

@@ -16,9 +16,8 @@ from tdil_jax.config import ConfigError, make_config
 from tdil_jax.envs import EnvUnavailableError, make_env
 from tdil_jax.envs import door as door_lib
 
-# XLA CPU options for the one compile of the (large) MJX step: about 3x quicker to compile,
-# about 2x slower to run, which suits 20 steps.
-FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+from conftest import FAST_COMPILE
+
 
 
 def gym_door(model=None):
@@ -169,3 +168,35 @@ def test_missing_gymnasium_robotics_fails_clearly(monkeypatch, tmp_path, capsys)
     assert expert.main(["--env", "door", "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "gymnasium-robotics" in err[0] and not out.exists()
+
+
+def test_a_recorded_episode_keeps_its_door_position_and_replays_from_it(env, compiled, tmp_path):
+    """The door's position is drawn at reset and is not in (qpos, qvel): a demo records it as
+    `init_task`, and `rollout.start_state` puts the door back there, so the recorded steps
+    re-simulate; started at the model's default door instead, the observation differs."""
+    from tdil_jax import demos, rollout
+
+    reset, step = compiled
+    state = reset(jax.random.PRNGKey(7))
+    actions = np.random.default_rng(1).uniform(-0.3, 0.3, (3, env.action_size)).astype(np.float32)
+    obs, nxt, rew = [], [], []
+    s = state
+    for a in actions:
+        obs.append(np.asarray(s.obs))
+        s = step(s, jnp.asarray(a))
+        nxt.append(np.asarray(s.obs))
+        rew.append(float(s.reward))
+    ep = {"obs": np.stack(obs), "action": actions, "reward": np.asarray(rew, np.float32),
+          "next_obs": np.stack(nxt), "terminated": np.zeros(3, bool), "truncated": np.array([0, 0, 1], bool),
+          "init_qpos": np.asarray(state.pipeline_state.qpos), "init_qvel": np.asarray(state.pipeline_state.qvel),
+          "init_task": np.asarray(rollout.task_params(env, state))}
+    path, _ = demos.save(tmp_path / "door_demo", [ep], {"env": "door"})
+    e = demos.load(path, env="door").episode(0)
+    np.testing.assert_array_equal(e["init_task"], np.asarray(state.info["door_pos"]))
+    s = rollout.start_state(env, e["init_qpos"], e["init_qvel"], e["init_task"])
+    np.testing.assert_allclose(np.asarray(s.obs), e["obs"][0], atol=1e-6)
+    for a, want in zip(e["action"], e["next_obs"]):
+        s = step(s, jnp.asarray(a))
+        np.testing.assert_allclose(np.asarray(s.obs), want, atol=1e-5)
+    default = rollout.start_state(env, e["init_qpos"], e["init_qvel"])
+    assert np.abs(np.asarray(default.obs) - e["obs"][0]).max() > 1e-3

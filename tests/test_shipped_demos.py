@@ -14,7 +14,7 @@ RESIM_STEPS = 20
 def test_replay_reproduces_a_recorded_episode(point_demo_path):
     d = demos.load(point_demo_path, num_demos=3)
     e = d.episode(1)
-    next_obs, reward = replay(make_env("point"), e["init_qpos"], e["init_qvel"], e["action"])
+    next_obs, reward = replay(make_env("point"), e["init_qpos"], e["init_qvel"], e["action"], e["init_task"])
     np.testing.assert_allclose(next_obs, e["next_obs"], rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(reward, e["reward"], rtol=1e-6, atol=1e-6)
 
@@ -31,5 +31,5 @@ def test_shipped_demo_is_consistent(name):
         np.testing.assert_allclose(d.metadata["episode_returns"][i], e["reward"].sum(), rtol=1e-5)
         # the first steps re-simulated on this machine (CPU) from the recorded initial state;
         # tolerance for CPU vs GPU float32 numerics over 20 steps of contact dynamics
-        nxt, _ = replay(env, e["init_qpos"], e["init_qvel"], e["action"][:RESIM_STEPS])
+        nxt, _ = replay(env, e["init_qpos"], e["init_qvel"], e["action"][:RESIM_STEPS], e["init_task"])
         np.testing.assert_allclose(nxt, e["next_obs"][:RESIM_STEPS], rtol=1e-2, atol=1e-2)

@@ -17,6 +17,8 @@ steps, ``E`` episodes):
   ``episode_return`` float32 [E]
 * ``init_qpos`` float32 [E, nq], ``init_qvel`` float32 [E, nv] (initial
   simulator state of each episode; nq/nv may be 0)
+* ``init_task`` float32 [E, m] (optional; what the env's reset draws beyond the
+  simulator state, e.g. the door's position, ``env.task_params``; m = 0 for most envs)
 
 Example:
   >>> demo = load("hopper", num_demos=1, obs_size=11, action_size=3)
@@ -37,7 +39,7 @@ import numpy as np
 
 from tdil_jax import io
 from tdil_jax.demos.npz import read_npz
-from tdil_jax.demos.schema import EPISODE_KEYS, STEP_KEYS, Checker, DemoError, validate
+from tdil_jax.demos.schema import EPISODE_KEYS, INIT_KEYS, STEP_KEYS, Checker, DemoError, validate
 
 __all__ = [
     "FORMAT_VERSION",
@@ -71,6 +73,8 @@ class Demo:
       episode_return: [E] undiscounted return of each episode.
       init_qpos: [E, nq] initial simulator positions.
       init_qvel: [E, nv] initial simulator velocities.
+      init_task: [E, m] the task parameters each episode's reset drew (the door's
+        position; m = 0 for envs without any), see `tdil_jax.rollout.replay`.
       metadata: the JSON metadata of the file ({} when there is none).
     """
 
@@ -85,6 +89,7 @@ class Demo:
     episode_return: np.ndarray
     init_qpos: np.ndarray
     init_qvel: np.ndarray
+    init_task: np.ndarray
     metadata: dict = dataclasses.field(default_factory=dict)
 
     @property
@@ -115,7 +120,7 @@ class Demo:
 
         Returns:
           Dict with the per-step arrays ``obs, action, reward, next_obs,
-          terminated, truncated``, the 1-D ``init_qpos, init_qvel`` and the
+          terminated, truncated``, the 1-D ``init_qpos, init_qvel, init_task`` and the
           scalar ``episode_return``; it can be passed back to :func:`save`.
 
         Raises:
@@ -128,8 +133,8 @@ class Demo:
         lo = int(self.episode_start[i])
         hi = lo + int(self.episode_length[i])
         ep = {k: getattr(self, k)[lo:hi] for k in STEP_KEYS}
-        ep["init_qpos"] = self.init_qpos[i]
-        ep["init_qvel"] = self.init_qvel[i]
+        for k in INIT_KEYS:
+            ep[k] = getattr(self, k)[i]
         ep["episode_return"] = self.episode_return[i]
         return ep
 
@@ -171,7 +176,7 @@ def save(
       path: target path, with or without the ``.npz`` suffix.
       episodes: one dict per episode with per-step arrays ``obs, action,
         reward, next_obs, terminated, truncated`` and 1-D ``init_qpos,
-        init_qvel`` (missing init arrays are stored as empty). An
+        init_qvel, init_task`` (missing init arrays are stored as empty). An
         ``episode_return`` entry is ignored; returns are recomputed.
       metadata: must contain ``env`` (str); ``env_kwargs`` defaults to {}.
         Free-form entries (training steps, wall clock, config, versions) are
@@ -192,7 +197,7 @@ def save(
     chk.check(isinstance(env, str) and env, "metadata must contain 'env' (a non-empty str)")
     chk.check(len(episodes) >= 1, "no episodes given")
 
-    cols: dict[str, list[np.ndarray]] = {k: [] for k in (*STEP_KEYS, "init_qpos", "init_qvel")}
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in (*STEP_KEYS, *INIT_KEYS)}
     lengths, returns = [], []
     for i, ep in enumerate(episodes):
         for k in STEP_KEYS:
@@ -205,20 +210,19 @@ def save(
                 f"episode {i} key {k!r} has shape {np.shape(ep[k])}, expected {n} steps",
             )
             cols[k].append(np.asarray(ep[k]))
-        for k in ("init_qpos", "init_qvel"):
+        for k in INIT_KEYS:
             v = np.asarray(ep.get(k, np.zeros(0, np.float32)))
             chk.check(v.ndim == 1, f"episode {i} key {k!r} has shape {v.shape}, expected 1-D")
             cols[k].append(v)
         lengths.append(n)
         returns.append(float(np.sum(np.asarray(ep["reward"], np.float64))))
-    for k in ("init_qpos", "init_qvel"):
+    for k in INIT_KEYS:
         sizes = sorted({v.shape[0] for v in cols[k]})
         chk.check(len(sizes) == 1, f"{k!r} differs in length between episodes: {sizes}")
 
     lengths_arr = np.asarray(lengths, np.int64)
     raw = {k: np.concatenate(v) for k, v in cols.items() if k in STEP_KEYS}
-    raw["init_qpos"] = np.stack(cols["init_qpos"])
-    raw["init_qvel"] = np.stack(cols["init_qvel"])
+    raw.update({k: np.stack(cols[k]) for k in INIT_KEYS})
     raw["episode_start"] = np.concatenate([[0], np.cumsum(lengths_arr)[:-1]]).astype(np.int64)
     raw["episode_length"] = lengths_arr
     raw["episode_return"] = np.asarray(returns, np.float32)

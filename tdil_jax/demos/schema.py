@@ -22,9 +22,13 @@ SPEC: dict[str, tuple[str, int]] = {
     "episode_return": ("float", 1),
     "init_qpos": ("float", 2),
     "init_qvel": ("float", 2),
+    "init_task": ("float", 2),
 }
+# Keys a file may lack (older files): key -> its value for E episodes.
+OPTIONAL = {"init_task": lambda e: np.zeros((e, 0), np.float32)}
 STEP_KEYS = ("obs", "action", "reward", "next_obs", "terminated", "truncated")
-EPISODE_KEYS = ("episode_start", "episode_length", "episode_return", "init_qpos", "init_qvel")
+INIT_KEYS = ("init_qpos", "init_qvel", "init_task")
+EPISODE_KEYS = ("episode_start", "episode_length", "episode_return", *INIT_KEYS)
 DTYPES = {"float": np.float32, "bool": np.bool_, "int": np.int64}
 
 
@@ -81,14 +85,16 @@ def validate(
 ) -> dict[str, np.ndarray]:
     """Checks keys, dtypes, shapes, sizes, finiteness and continuity."""
     for key in SPEC:
-        chk.check(key in raw, f"key {key!r} missing")
-    a = {key: _cast(chk, key, raw[key]) for key in SPEC}
+        chk.check(key in raw or key in OPTIONAL, f"key {key!r} missing")
+    a = {key: _cast(chk, key, raw[key]) for key in SPEC if key in raw}
 
     t = a["obs"].shape[0]
     o = a["obs"].shape[1]
     e = a["episode_length"].shape[0]
     chk.check(t >= 1, "no steps ('obs' is empty)")
     chk.check(e >= 1, "no episodes ('episode_length' is empty)")
+    for key, default in OPTIONAL.items():
+        a.setdefault(key, default(e))
     expected = {
         "action": (t, None),
         "reward": (t,),
@@ -99,6 +105,7 @@ def validate(
         "episode_return": (e,),
         "init_qpos": (e, None),
         "init_qvel": (e, None),
+        "init_task": (e, None),
     }
     for key, shape in expected.items():
         got = a[key].shape

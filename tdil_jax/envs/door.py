@@ -151,6 +151,15 @@ class AdroitDoor(PipelineEnv):
                                                 qvel=jnp.asarray(qd, jnp.float32))
         return mjx.kinematics(self.model_at(door_pos), data)
 
+    def task_params(self, state: State) -> jax.Array:
+        """What reset draws beyond (qpos, qvel): the door frame's position (a demo's `init_task`)."""
+        return state.info["door_pos"]
+
+    def with_task_params(self, state: State, door_pos: jax.Array) -> State:
+        """`state` with the door at `door_pos` (simulator kinematics and obs recomputed)."""
+        data = self.pipeline_init(state.pipeline_state.qpos, state.pipeline_state.qvel, door_pos=door_pos)
+        return state.replace(pipeline_state=data, obs=self.observe(data), info={**state.info, "door_pos": door_pos})
+
     def reset(self, rng: jax.Array) -> State:
         door_pos = jax.random.uniform(rng, (3,), minval=jnp.asarray(DOOR_LOW), maxval=jnp.asarray(DOOR_HIGH))
         data = self.pipeline_init(self._qpos0, jnp.zeros((self.sys.nv,)), door_pos=door_pos)
