@@ -31,8 +31,19 @@ def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> 
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override one config field, e.g. --set batch_size=512 (repeatable)")
     p.add_argument("--out", default=None, help="run directory (default: runs/<env>-<algo>-seed<seed>)")
+    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                   help="stop after the first chunk that ends this long after the start: evaluated, "
+                        "checkpointed and summarised as at the end (--resume continues it)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+
+
+def time_limit(args) -> float | None:
+    """--time-limit, checked: None or a positive number of seconds."""
+    t = getattr(args, "time_limit", None)
+    if t is not None and not (t > 0 and t != float("inf")):
+        raise UsageError(f"--time-limit {t}: must be a positive number of seconds")
+    return t
 
 
 def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:

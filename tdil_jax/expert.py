@@ -64,12 +64,13 @@ def _main(args) -> int:
         out = Path(args.out or f"runs/{cfg.env}-expert-seed{cfg.seed}")
     if args.collect < 0:
         raise cli.UsageError("--collect must be >= 0")
+    deadline_s = cli.time_limit(args)
     trainer = make_sac_trainer(cfg)  # builds the env: a missing optional one is refused here
     cli.check_writable(out)
     print(f"expert: SAC on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs, "
           f"{cfg.updates_per_iteration} updates/iteration -> {out}", file=sys.stderr)
     res = loop.run(trainer, out, resume=bool(args.resume), quiet=args.quiet,
-                   run_info={"algo": "sac-expert", "env_kwargs": env_kwargs(cfg.env)})
+                   run_info={"algo": "sac-expert", "env_kwargs": env_kwargs(cfg.env)}, deadline_s=deadline_s)
     sel = loop.summary_returns(res.selection)
     summary = {"env": cfg.env, "env_steps": int(res.state.env_steps), "wall_clock_s": res.wall_clock_s,
                "final_eval_return": sel["last_return"], "best_eval_return": sel["oracle_return"],

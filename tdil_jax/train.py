@@ -107,6 +107,7 @@ def _overrides(args) -> dict:
 
 
 def _main(args) -> int:
+    cli.time_limit(args)  # a bad --time-limit is refused before anything is written
     if getattr(args, "distributed", False):
         try:
             jax.distributed.initialize()  # before anything touches a device
@@ -129,7 +130,8 @@ def _main(args) -> int:
     print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {cfg.total_env_steps:,} env steps, "
           f"{cfg.num_envs} envs{path} -> {out}", file=sys.stderr)
     print_cpu_note(cfg, env_and_demo, args.cpu)
-    res, s = run_tdil(cfg, out, quiet=args.quiet, resume=bool(args.resume), env_and_demo=env_and_demo)
+    res, s = run_tdil(cfg, out, quiet=args.quiet, resume=bool(args.resume), env_and_demo=env_and_demo,
+                      deadline_s=cli.time_limit(args))
     def fmt(v):
         return "n/a" if v is None else f"{v:.1f}"
 
@@ -174,7 +176,7 @@ def _main_sweep(args) -> int:
           f"program, {cfg.total_env_steps:,} env steps each -> {out}", file=sys.stderr)
     print_cpu_note(cfg, env_and_demo, args.cpu)
     sweep.run_sweep(cfg, out, seeds=seeds, sweep=parsed, quiet=args.quiet, env_and_demo=env_and_demo,
-                    resume=bool(args.resume))
+                    resume=bool(args.resume), deadline_s=cli.time_limit(args))
     return 0
 
 

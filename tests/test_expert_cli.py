@@ -14,9 +14,11 @@ ARGS = ["--env", "point", "--quiet", *tiny_cli(checkpoint_every=200)]
 
 def test_expert_trains_resumes_and_collects(tmp_path):
     out = tmp_path / "exp"
-    assert main(ARGS + ["--steps", "528", "--out", str(out)]) == 0
+    # --time-limit: stopped after the first chunk, evaluated, checkpointed and summarised
+    assert main(ARGS + ["--steps", "528", "--out", str(out), "--time-limit", "0.001"]) == 0
     first = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
-    assert first[-1]["env_steps"] == 528
+    assert first[-1]["env_steps"] == 328 and "eval/return" in first[-1]
+    assert json.loads((out / "summary.json").read_text())["env_steps"] == 328
     # resume continues from the saved state to the new total and then collects
     assert main(["--resume", str(out), "--steps", "928", "--collect", "3", "--quiet"]) == 0
     rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
@@ -42,3 +44,10 @@ def test_expert_refuses_fresh_run_over_old_checkpoints(tmp_path, capsys):
     assert main(ARGS + ["--steps", "328", "--out", str(out)]) == 0
     assert main(ARGS + ["--steps", "328", "--out", str(out)]) == 2
     assert "--resume" in capsys.readouterr().err
+    from tdil_jax.train import main as train_main
+
+    for cli_main, bad in ((main, "0"), (train_main, "-5"), (train_main, "inf")):
+        fresh = tmp_path / f"refused{bad}"
+        assert cli_main(ARGS + ["--time-limit", bad, "--out", str(fresh)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--time-limit" in err[0] and not fresh.exists()
