@@ -10,6 +10,10 @@ import pytest  # noqa: E402
 
 from tdil_jax.config import make_config  # noqa: E402
 
+# XLA CPU options for one-off compiles of large MJX steps that then run a few steps: about 3x
+# quicker to compile, about 2x slower to run.
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+
 TINY_SAC = dict(num_envs=4, updates_per_env_step=1.0, chunk_env_steps=400, eval_every=400,
                 warmup_steps=128, batch_size=64, buffer_size=5000, hidden_sizes=(32, 32),
                 eval_episodes=2, checkpoint_every=400)

@@ -5,6 +5,8 @@ import pytest
 
 from tdil_jax.envs import KNOWN_ENVS, BatchedEnv, UnknownEnvError, env_kwargs, make_env
 
+from conftest import FAST_COMPILE
+
 
 def test_unknown_env_lists_known_names():
     with pytest.raises(UnknownEnvError, match="known: hopper, walker2d, halfcheetah, ant, humanoid"):
@@ -57,9 +59,9 @@ def test_termination_flag_is_not_truncation():
 
 def test_hopper_auto_reset_keeps_true_next_obs():
     b = BatchedEnv(make_env("hopper"), 2, episode_length=2)
-    step = jax.jit(b.step)
-    s = jax.jit(b.reset)(jax.random.PRNGKey(0))
-    a = 0.5 * jnp.ones((2, 3))
+    key, a = jax.random.PRNGKey(0), 0.5 * jnp.ones((2, 3))
+    s = jax.jit(b.reset).lower(key).compile(FAST_COMPILE)(key)
+    step = jax.jit(b.step).lower(s, a, key).compile(FAST_COMPILE)
     s1, tr1, _ = step(s, a, jax.random.PRNGKey(1))
     s2, tr2, info = step(s1, a, jax.random.PRNGKey(2))
     assert np.all(tr2.truncated) and not np.any(tr2.terminated)
