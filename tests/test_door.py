@@ -193,10 +193,12 @@ def test_a_recorded_episode_keeps_its_door_position_and_replays_from_it(env, com
     path, _ = demos.save(tmp_path / "door_demo", [ep], {"env": "door"})
     e = demos.load(path, env="door").episode(0)
     np.testing.assert_array_equal(e["init_task"], np.asarray(state.info["door_pos"]))
-    s = rollout.start_state(env, e["init_qpos"], e["init_qvel"], e["init_task"])
+    args = (jnp.asarray(e["init_qpos"]), jnp.asarray(e["init_qvel"]), jnp.asarray(e["init_task"]))
+    start = jax.jit(lambda q, qd, task: rollout.start_state(env, q, qd, task)).lower(*args).compile(FAST_COMPILE)
+    s = start(*args)
     np.testing.assert_allclose(np.asarray(s.obs), e["obs"][0], atol=1e-6)
     for a, want in zip(e["action"], e["next_obs"]):
         s = step(s, jnp.asarray(a))
         np.testing.assert_allclose(np.asarray(s.obs), want, atol=1e-5)
-    default = rollout.start_state(env, e["init_qpos"], e["init_qvel"])
+    default = start(*args[:2], env.sys.body_pos[env._frame])  # the XML's door position
     assert np.abs(np.asarray(default.obs) - e["obs"][0]).max() > 1e-3

@@ -244,6 +244,8 @@ def save(
     except (TypeError, ValueError) as err:
         raise chk.fail(f"metadata is not JSON serializable ({err})") from None
 
+    if arrays["init_task"].shape[1] == 0:  # most envs: files stay as they were before init_task
+        arrays = {k: v for k, v in arrays.items() if k != "init_task"}
     with io.atomic_open(npz_path) as f:
         np.savez_compressed(f, **arrays)
     io.write_text(json_path, meta_text)
