@@ -56,21 +56,21 @@ def test_sigkill_during_a_checkpoint_write_then_resume(tmp_path, point_demo_path
     checkpoint still loads, and the run resumed in a new process with a raised total
     (--steps) ends bit for bit where an uninterrupted run of that total does."""
     straight, killed = tmp_path / "straight", tmp_path / "killed"
-    rc, names = kill_during_a_checkpoint_write(killed, point_demo_path, steps=2928)
+    rc, names = kill_during_a_checkpoint_write(killed, point_demo_path, steps=928)
     assert rc == -signal.SIGKILL and names and any("tmp" in n for n in names), names
     step, leaves = last_leaves(killed)
-    assert step is not None and step < 3128 and leaves
+    assert step is not None and step < 1128 and leaves
     assert Checkpointer(killed / "checkpoints", keep=None).all_steps() == finished_steps(killed)
-    r = subprocess.run([sys.executable, "-m", "tdil_jax.train", "--resume", str(killed), "--steps", "3128",
+    r = subprocess.run([sys.executable, "-m", "tdil_jax.train", "--resume", str(killed), "--steps", "1128",
                         "--quiet"],
                        env=ENV, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    r = subprocess.run([sys.executable, *ARGS, "--steps", "3128", "--demo", str(point_demo_path),
+    r = subprocess.run([sys.executable, *ARGS, "--steps", "1128", "--demo", str(point_demo_path),
                         "--out", str(straight)],
                        env=ENV, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     s1, a = last_leaves(straight)
     s2, b = last_leaves(killed)
-    assert s1 == s2 == 3128 and a.keys() == b.keys()
+    assert s1 == s2 == 1128 and a.keys() == b.keys()
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)

@@ -457,6 +457,56 @@ def test_sweep_killed_and_resumed_equals_the_uninterrupted_sweep(sweep_dirs):
     assert res_k["table"] == res_s["table"]
 
 
+def test_sigkill_of_a_sweep_during_a_checkpoint_write_then_resume(batched, sweep_dirs, point_demo_path, tmp_path):
+    """The `sweep_dirs` program as a command (`--seeds 2 --sweep alpha_pos=0.9,0.99`), killed
+    with SIGKILL while run 1 writes the step-208 checkpoint that run 0 already holds: resume
+    takes the newest step both runs hold (168) and each run ends bit for bit as in the
+    uninterrupted program (resumed here with the fixture's compiled program, so the one
+    process this test starts is the one it kills)."""
+    import signal
+    import time
+
+    from tdil_jax.checkpoint import Checkpointer
+
+    cfg, bt = _sweep_program(batched, point_demo_path, checkpoint_every=40)  # a checkpoint per chunk
+    base = make_config("point").to_dict()
+    sets = [a for k, v in cfg.to_dict().items() if v != base[k] and k not in ("demo", "total_env_steps")
+            for a in ("--set", f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}")]
+    killed = tmp_path / "killed"
+    p = subprocess.Popen([sys.executable, "-m", "tdil_jax.train", "--env", "point", "--quiet", *sets,
+                          "--steps", str(SWEEP_STEPS), "--demo", str(point_demo_path), "--seeds", "2",
+                          "--sweep", "alpha_pos=0.9,0.99", "--out", str(killed)],
+                         env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    watch, seen, t0 = killed / "run1" / "checkpoints", None, time.time()
+    try:
+        while p.poll() is None and time.time() - t0 < 240:
+            names = os.listdir(watch) if watch.is_dir() else []
+            if any(n.isdigit() for n in names) and any(not n.isdigit() for n in names):
+                os.kill(p.pid, signal.SIGKILL)
+                seen = names
+                break
+            time.sleep(0.0005)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        err = p.communicate()[1]
+    assert p.returncode == -signal.SIGKILL and seen and any("tmp" in n for n in seen), (seen, err[-2000:])
+    assert json.loads((killed / "config.json").read_text())["config"] == cfg.to_dict()  # the fixture's program
+    held = [Checkpointer(killed / f"run{i}" / "checkpoints", keep=None).all_steps() for i in range(R)]
+    assert held[0] == [168, 208] and held[1] == [168], held   # run 0 had written 208, run 1 had not
+    res = sweep.run_sweep(cfg, killed, seeds=2, sweep=SWEEP, quiet=True, resume=True, batched=bt,
+                          env_and_demo=(batched["tr"].env, demos.load(point_demo_path, 1)))
+    straight = sweep_dirs[0]
+    assert res["env_steps"] == SWEEP_STEPS
+    for i in range(R):
+        s1, a = _raw_checkpoint(straight / f"run{i}" / "checkpoints")
+        s2, b = _raw_checkpoint(killed / f"run{i}" / "checkpoints")
+        assert s1 == s2 == SWEEP_STEPS and a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"run {i} {k}")
+
+
 def test_sweep_selects_each_runs_own_models(sweep_dirs, demo):
     """Each run's best-blind model is its own policy of the step its relative reward peaked."""
     from tdil_jax.checkpoint import Checkpointer
