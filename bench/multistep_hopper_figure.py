@@ -40,9 +40,13 @@ def main() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    # each program's directory, matched by its k set (the JSON's programs are not in run order)
+    dirs = {tuple(json.loads((d / "config.json").read_text())["config"].get("multistep_ks") or ()): d
+            for d in sorted(args.runs_dir.glob("program*"))}
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), layout="constrained")
-    for i, (name, prog) in enumerate(rec["programs"].items()):
-        metrics = args.runs_dir / f"program{i}" / "metrics.jsonl"
+    for i, (name, prog) in enumerate(sorted(rec["programs"].items(), key=lambda kv: len(kv[1]["config"]
+                                                                                     .get("multistep_ks") or ()))):
+        metrics = dirs[tuple(prog["config"].get("multistep_ks") or ())] / "metrics.jsonl"
         x, y = curves(metrics, "eval/normalized_return")
         mu, sd = y.mean(1), y.std(1)
         axes[0].fill_between(x, mu - sd, mu + sd, color=f"C{i}", alpha=0.2, lw=0)
