@@ -29,6 +29,33 @@ def tiny_cli(**kw) -> list[str]:
     return [a for k, v in {**TINY_CLI, **kw}.items() for a in ("--set", f"{k}={v}")]
 
 
+def sigkill_during_a_checkpoint_write(argv: list, watch, env: dict, timeout: float = 240):
+    """Starts `python argv` and SIGKILLs it the moment a temporary (unfinished) checkpoint folder
+    appears in `watch` while a finished one already exists there. Returns (return code, the
+    names in `watch` at the kill or None, the process's stderr)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, *argv], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         text=True)
+    seen, t0 = None, time.time()
+    try:
+        while p.poll() is None and time.time() - t0 < timeout:
+            names = os.listdir(watch) if os.path.isdir(watch) else []
+            if any(n.isdigit() for n in names) and any(not n.isdigit() for n in names):
+                os.kill(p.pid, signal.SIGKILL)
+                seen = names
+                break
+            time.sleep(0.0005)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        err = p.communicate()[1]
+    return p.returncode, seen, err
+
+
 def tiny(env: str, **kw):
     return make_config(env, {**TINY_SAC, **kw})
 

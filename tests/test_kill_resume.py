@@ -5,14 +5,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 from tdil_jax.checkpoint import Checkpointer
 
-from conftest import tiny_cli
+from conftest import sigkill_during_a_checkpoint_write, tiny_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 ARGS = ["-m", "tdil_jax.train", "--env", "point", "--quiet", *tiny_cli(eval_every=2000, checkpoint_every=200)]
@@ -30,25 +29,11 @@ def last_leaves(run: Path):
     return step, {k: np.asarray(v) for k, v in ck._mngr.restore(step).items()}
 
 
-def kill_during_a_checkpoint_write(run: Path, demo: Path, steps: int, timeout: float = 240):
-    """Starts the CLI for `steps` env steps and SIGKILLs it the moment a temporary (unfinished) checkpoint folder
-    appears while a finished one already exists. Returns the names seen at the kill."""
-    p = subprocess.Popen([sys.executable, *ARGS, "--steps", str(steps), "--demo", str(demo), "--out", str(run)],
-                         env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    d, partial, t0 = run / "checkpoints", None, time.time()
-    try:
-        while p.poll() is None and time.time() - t0 < timeout:
-            names = os.listdir(d) if d.is_dir() else []
-            if any(n.isdigit() for n in names) and any(not n.isdigit() for n in names):
-                os.kill(p.pid, signal.SIGKILL)
-                partial = names
-                break
-            time.sleep(0.0005)
-    finally:
-        if p.poll() is None:
-            p.kill()
-        p.wait()
-    return p.returncode, partial
+def kill_during_a_checkpoint_write(run: Path, demo: Path, steps: int):
+    """The CLI for `steps` env steps, SIGKILLed while it writes a checkpoint after a finished one."""
+    rc, seen, _ = sigkill_during_a_checkpoint_write(
+        [*ARGS, "--steps", str(steps), "--demo", str(demo), "--out", str(run)], run / "checkpoints", ENV)
+    return rc, seen
 
 
 def test_sigkill_during_a_checkpoint_write_then_resume(tmp_path, point_demo_path):

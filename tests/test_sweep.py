@@ -18,7 +18,7 @@ from tdil_jax import demos, hparams, sweep
 from tdil_jax.config import ConfigError, make_config
 from tdil_jax.tdil import make_tdil_trainer
 
-from conftest import PAPER_TINY, paper_extra, tiny_tdil
+from conftest import PAPER_TINY, paper_extra, sigkill_during_a_checkpoint_write, tiny_tdil
 
 R = 4          # runs in the batched fixture (divisible by the 4 simulated devices)
 CHUNKS = 2
@@ -464,7 +464,6 @@ def test_sigkill_of_a_sweep_during_a_checkpoint_write_then_resume(batched, sweep
     uninterrupted program (resumed here with the fixture's compiled program, so the one
     process this test starts is the one it kills)."""
     import signal
-    import time
 
     from tdil_jax.checkpoint import Checkpointer
 
@@ -473,25 +472,11 @@ def test_sigkill_of_a_sweep_during_a_checkpoint_write_then_resume(batched, sweep
     sets = [a for k, v in cfg.to_dict().items() if v != base[k] and k not in ("demo", "total_env_steps")
             for a in ("--set", f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}")]
     killed = tmp_path / "killed"
-    p = subprocess.Popen([sys.executable, "-m", "tdil_jax.train", "--env", "point", "--quiet", *sets,
-                          "--steps", str(SWEEP_STEPS), "--demo", str(point_demo_path), "--seeds", "2",
-                          "--sweep", "alpha_pos=0.9,0.99", "--out", str(killed)],
-                         env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    watch, seen, t0 = killed / "run1" / "checkpoints", None, time.time()
-    try:
-        while p.poll() is None and time.time() - t0 < 240:
-            names = os.listdir(watch) if watch.is_dir() else []
-            if any(n.isdigit() for n in names) and any(not n.isdigit() for n in names):
-                os.kill(p.pid, signal.SIGKILL)
-                seen = names
-                break
-            time.sleep(0.0005)
-    finally:
-        if p.poll() is None:
-            p.kill()
-        err = p.communicate()[1]
-    assert p.returncode == -signal.SIGKILL and seen and any("tmp" in n for n in seen), (seen, err[-2000:])
+    rc, seen, err = sigkill_during_a_checkpoint_write(
+        ["-m", "tdil_jax.train", "--env", "point", "--quiet", *sets, "--steps", str(SWEEP_STEPS),
+         "--demo", str(point_demo_path), "--seeds", "2", "--sweep", "alpha_pos=0.9,0.99", "--out", str(killed)],
+        killed / "run1" / "checkpoints", {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    assert rc == -signal.SIGKILL and seen and any("tmp" in n for n in seen), (seen, err[-2000:])
     assert json.loads((killed / "config.json").read_text())["config"] == cfg.to_dict()  # the fixture's program
     held = [Checkpointer(killed / f"run{i}" / "checkpoints", keep=None).all_steps() for i in range(R)]
     assert held[0] == [168, 208] and held[1] == [168], held   # run 0 had written 208, run 1 had not
