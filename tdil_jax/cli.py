@@ -27,7 +27,10 @@ def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> 
                         f"reference = the authors' setting in full) or a YAML file of overrides; "
                         f"default: the env's fast preset")
     p.add_argument("--cpu", action="store_true",
-                   help="the CPU preset: settings affordable on a few CPU cores (tdil_jax.config.CPU_PRESET)")
+                   help="the CPU preset: settings affordable on a few CPU cores (tdil_jax.config.CPU_PRESET); "
+                        "the default for the MuJoCo tasks on a machine without an accelerator")
+    p.add_argument("--gpu-preset", action="store_true",
+                   help="keep the env's GPU-sized preset even on a machine without an accelerator")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override one config field, e.g. --set batch_size=512 (repeatable)")
     p.add_argument("--out", default=None, help="run directory (default: runs/<env>-<algo>-seed<seed>)")
@@ -46,9 +49,31 @@ def time_limit(args) -> float | None:
     return t
 
 
+def wants_cpu_preset(args) -> bool:
+    """Whether a run applies CPU_PRESET: --cpu, or by default on a machine without an accelerator
+    for the MuJoCo tasks when no --config names a setting (then one line says so); --gpu-preset
+    keeps the GPU-sized preset."""
+    if getattr(args, "cpu", False):
+        if getattr(args, "gpu_preset", False):
+            raise UsageError("--cpu and --gpu-preset contradict each other: pass one of them")
+        return True
+    if getattr(args, "gpu_preset", False) or args.config:
+        return False
+    import jax
+
+    from tdil_jax.cpu_note import is_mjx_task
+
+    env = args.env or args.default_env
+    if jax.default_backend() != "cpu" or not is_mjx_task(env):
+        return False
+    print(f"note: no GPU here, so {env} runs the --cpu preset (tdil_jax.config.CPU_PRESET, sized for a few "
+          f"CPU cores); pass --gpu-preset to run the GPU-sized preset anyway", file=sys.stderr, flush=True)
+    return True
+
+
 def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
     overrides: dict[str, Any] = {}
-    cpu = getattr(args, "cpu", False)
+    cpu = wants_cpu_preset(args)
     if cpu:
         overrides["preset"] = "cpu"
     if args.config:
@@ -77,7 +102,7 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
 
 
 # flags that set the run's config: with --resume the run's own config.json rules instead
-_CONFIG_FLAGS = ("env", "seed", "num_envs", "config", "cpu", "set", "out", "algo", "variant", "demo", "num_demos",
+_CONFIG_FLAGS = ("env", "seed", "num_envs", "config", "cpu", "gpu_preset", "set", "out", "algo", "variant", "demo", "num_demos",
                  "alpha", "beta", "no_hard_negatives", "reward_path", "seeds", "sweep")
 
 

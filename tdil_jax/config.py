@@ -90,6 +90,11 @@ class Config:
     eval_random_steps: int = _f(
         0, "uniform random actions at the start of each evaluation episode (the paper's Adroit "
         "protocol: 5)", static=True)
+    eval_protocols: tuple[str, ...] = _f(
+        (), "perturbed evaluations run beside the nominal one at every eval (tdil_jax.protocols): "
+        "random_start:K (K uniform random first actions) and reset_noise:S (reset noise scale S), "
+        "e.g. random_start:20,reset_noise:0.05; the MuJoCo presets set two. Selection stays nominal",
+        static=True)
     episode_length: int = _f(1000, "steps before an episode is truncated", static=True)
     warmup_steps: int = _f(2000, "environment steps from the untrained stochastic policy before updates",
                            static=True)
@@ -137,6 +142,16 @@ class Config:
     actor_filter: float = _hp(10.0, "actor trains on agent states whose reward < filter x expert mean",
                               ("tdil",))
     expert_critic_step: bool = _f(True, "second critic step on the expert batch (SPEC §7)", static=True)
+    # levers beyond the paper (issue 28; each off by default, so a run is the paper's)
+    q_norm: float = _hp(0.0, "c > 0: the actor loss is scaled by c / mean|Q| (detached; TD3+BC's "
+                        "lambda) so the BC step is not swamped by Q's scale; 0: off (the paper)", ("tdil",),
+                        switch=True)
+    relative_reward: float = _hp(0.0, "1: R_TDIL is divided by the expert batch's mean R_TDIL "
+                                 "(detached), the paper's relative reward as SAC's reward, so Q is "
+                                 "O(1/(1-gamma)); 0: the raw sum (the paper)", ("tdil",), switch=True)
+    fixed_alpha: float = _hp(-1.0, "> 0: a fixed entropy temperature (the authors' README gives one "
+                             "per task, hopper log alpha = -4.6); -1: learned (SPEC §6)", ("tdil",),
+                             switch=True)
     reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.rewards)", static=True)
     relabel_every: int = _f(
         0, "0: every sampled batch is relabelled from D_hat (the reference). K > 0: amortised: "
@@ -255,9 +270,13 @@ def _validate(c: Config) -> None:
     need(c.pwil_sharpness > 0, "pwil_sharpness", "must be > 0")
     need(1 <= c.num_demos <= 3, "num_demos", "must be 1, 2 or 3")
     need(c.actor_filter > 0, "actor_filter", "must be > 0")
+    need(c.q_norm >= 0, "q_norm", "must be >= 0 (0 = off; TD3+BC uses 2.5)")
+    need(c.relative_reward in (0.0, 1.0), "relative_reward", "must be 0 (raw sum) or 1 (relative)")
+    need(c.fixed_alpha == -1.0 or c.fixed_alpha > 0, "fixed_alpha", "must be > 0 (or -1: learned)")
     need(c.reward_path in ("faithful", "split", "split_bf16"), "reward_path",
          "known: faithful, split, split_bf16")
     _validate_multistep(c, need)
+    _validate_protocols(c, need)
     for name in ("hidden_sizes", "disc_hidden_sizes"):
         v = getattr(c, name)
         need(isinstance(v, tuple) and len(v) >= 1 and all(isinstance(h, int) and h > 0 for h in v),
@@ -265,6 +284,22 @@ def _validate(c: Config) -> None:
     from tdil_jax.envs import KNOWN_ENVS  # local import: envs imports nothing from here
 
     need(c.env in KNOWN_ENVS, "env", f"unknown environment; known: {', '.join(KNOWN_ENVS)}")
+
+
+def _validate_protocols(c: Config, need) -> None:
+    from tdil_jax import protocols
+    from tdil_jax.envs import RESET_NOISE_ENVS
+
+    ps = c.eval_protocols
+    need(isinstance(ps, tuple) and all(isinstance(p, str) for p in ps), "eval_protocols",
+         "must be a tuple of strings, e.g. random_start:20,reset_noise:0.05")
+    try:
+        parsed = protocols.parse_all(ps, c.episode_length)
+    except protocols.ProtocolError as e:
+        need(False, "eval_protocols", str(e))
+    need(c.env in RESET_NOISE_ENVS or all(p.kind != "reset_noise" for p in parsed), "eval_protocols",
+         f"{c.env} has no reset-noise scale: use random_start:K only (reset_noise runs on "
+         f"{', '.join(RESET_NOISE_ENVS)})")
 
 
 def default_multistep_weights(ks) -> tuple[float, ...]:
@@ -302,15 +337,21 @@ def _validate_multistep(c: Config, need) -> None:
 # GPU-sized: many environments in parallel, several updates per iteration.
 _GPU = dict(num_envs=128, updates_per_env_step=0.5, batch_size=512, chunk_env_steps=25_600,
             eval_every=51_200, warmup_steps=8192)
+# Robust evaluation beside the nominal one (tdil_jax.protocols): 20 random first actions, and
+# 10x the reset noise of hopper / walker2d (brax's scale 5e-3; 5x for humanoid's 1e-2, 5x for
+# halfcheetah's and ant's 0.1)
+_ROBUST = ("random_start:20", "reset_noise:0.05")
 PRESETS: dict[str, dict[str, Any]] = {
-    "hopper": dict(_GPU, total_env_steps=2_000_000),
-    "walker2d": dict(_GPU, total_env_steps=3_000_000),
-    "halfcheetah": dict(_GPU, total_env_steps=3_000_000),
-    "ant": dict(_GPU, total_env_steps=3_000_000),
-    "humanoid": dict(_GPU, total_env_steps=5_000_000),
+    "hopper": dict(_GPU, total_env_steps=2_000_000, eval_protocols=_ROBUST),
+    "walker2d": dict(_GPU, total_env_steps=3_000_000, eval_protocols=_ROBUST),
+    "halfcheetah": dict(_GPU, total_env_steps=3_000_000, eval_protocols=("random_start:20", "reset_noise:0.5")),
+    "ant": dict(_GPU, total_env_steps=3_000_000, eval_protocols=("random_start:20", "reset_noise:0.5")),
+    "humanoid": dict(_GPU, total_env_steps=5_000_000, eval_protocols=_ROBUST),
     # AdroitHandDoor-v1 as the paper runs it: 200-step episodes, up to 1M steps, evaluation
-    # episodes that start with five random-action steps (success rate beside the return)
-    "door": dict(_GPU, total_env_steps=1_000_000, episode_length=200, eval_random_steps=5),
+    # episodes that start with five random-action steps (success rate beside the return);
+    # robust: 20 random first steps (the door has no reset-noise scale)
+    "door": dict(_GPU, total_env_steps=1_000_000, episode_length=200, eval_random_steps=5,
+                 eval_protocols=("random_start:20",)),
     # cheap environments for tests and demos of the code path
     "point": dict(episode_length=50, total_env_steps=20_000, chunk_env_steps=1000, eval_every=5000,
                   warmup_steps=500, hidden_sizes=(64, 64), disc_hidden_sizes=(64, 64),

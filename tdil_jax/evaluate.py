@@ -31,7 +31,8 @@ from tdil_jax.envs import BatchedEnv, make_env
 from tdil_jax.io import write_json
 from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.networks import PairDiscriminator
-from tdil_jax.rollout import make_evaluator, rollout_sim_states
+from tdil_jax.metrics import protocol_names
+from tdil_jax.rollout import make_config_evaluator, rollout_sim_states
 from tdil_jax.sac import SAC
 
 WHICH = ("last", "oracle", "blind")
@@ -84,6 +85,23 @@ def _run_position(run_dir: Path, runs, run):
     return ids.index(run)
 
 
+def _protocols(flag, cfg) -> tuple[str, ...]:
+    """--protocols: the run's own protocols by default, none for 'none', else the listed ones
+    (checked: a bad one is refused with the form to write)."""
+    from tdil_jax.protocols import ProtocolError, parse_all
+
+    if flag is None:
+        return tuple(cfg.eval_protocols)
+    specs = () if flag.strip().lower() == "none" else tuple(x.strip() for x in flag.split(",") if x.strip())
+    try:
+        ps = parse_all(specs, cfg.episode_length)
+        if any(p.kind == "reset_noise" for p in ps):
+            dataclasses.replace(cfg, eval_protocols=specs)   # the env must have a reset-noise scale
+    except (ProtocolError, ValueError) as e:
+        raise cli.UsageError(f"--protocols {flag!r}: {e}") from None
+    return specs
+
+
 def run_config(cfg, run_dir: Path, run):
     """The config of run `run` of a sweep (its seed and swept value); `cfg` for a single run."""
     saved = json.loads((run_dir / "config.json").read_text())
@@ -111,6 +129,9 @@ def main(argv=None) -> int:
     p.add_argument("--video", default=None, metavar="FILE.mp4", help="write a rendered rollout")
     p.add_argument("--width", type=int, default=320)
     p.add_argument("--height", type=int, default=240)
+    p.add_argument("--protocols", default=None, metavar="P1,P2",
+                   help="perturbed evaluations beside the nominal one, e.g. random_start:20,reset_noise:0.05 "
+                        "(tdil_jax.protocols); default: the run's eval_protocols; 'none': nominal only")
     p.add_argument("--json", default=None, help="also write the results as JSON here")
     p.add_argument("--debug", action="store_true")
     args = p.parse_args(argv)
@@ -133,8 +154,9 @@ def _main(args) -> int:
         score_fn = tdil.score
         score_params = (params["disc"], jnp.asarray(demo.next_obs), tdil.weights(tdil.hparams()))
         expert_score = float(tdil.score(score_params, score_params[1]).sum())
-    evaluate = jax.jit(make_evaluator(env, args.episodes, cfg.episode_length, sac.act_deterministic,
-                                      score_fn=score_fn, random_steps=cfg.eval_random_steps))
+    protocols = _protocols(args.protocols, cfg)
+    evaluate = jax.jit(make_config_evaluator(cfg, env, sac.act_deterministic, score_fn=score_fn,
+                                             protocols=protocols, episodes=args.episodes))
     ev = jax.device_get(evaluate(params["actor"], jax.random.PRNGKey(args.seed), score_params))
     if expert_score is not None:
         ev["expert_score"] = expert_score
@@ -144,6 +166,10 @@ def _main(args) -> int:
               "env_steps": step, "episodes": args.episodes,
               "seed": args.seed, "returns": rets.tolist(), "mean_return": row["eval/return"],
               "std_return": row["eval/return_std"]}
+    if protocols:
+        result["protocols"] = {n: {"returns": np.asarray(ev[f"{n}/return"]).tolist(),
+                                   "mean_return": row[f"eval/{n}/return"], "std_return": row[f"eval/{n}/return_std"]}
+                               for n in protocol_names(ev)}
     succ = ""
     if SUCCESS_KEY in row:
         result["successes"] = (np.asarray(ev["success"]) > 0).tolist()
@@ -152,6 +178,8 @@ def _main(args) -> int:
     print(f"{cfg.env} {args.which} policy (env step {step}): return {rets.mean():.1f} ± {rets.std():.1f}{succ} "
           f"over {args.episodes} episodes")
     print("returns: " + " ".join(f"{r:.1f}" for r in rets))
+    for n, res in result.get("protocols", {}).items():
+        print(f"  {n}: return {res['mean_return']:.1f} ± {res['std_return']:.1f} (same reset keys)")
     if expert_score:
         result.update(relative_reward=row[BLIND_KEY], tdil_return=row["eval/tdil_return"],
                       expert_score=expert_score)

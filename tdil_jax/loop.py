@@ -38,6 +38,7 @@ from tdil_jax.io import write_json
 from tdil_jax.logger import MetricsLogger, Progress
 from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.plots import plot_curves
+from tdil_jax.protocols import metric_names as protocol_names
 from tdil_jax.tdil import TDILState
 
 FORMAT_VERSION = 1
@@ -234,8 +235,13 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     wall = time.time() - t_start
     rows = [r for r in _read_rows(out) if "eval/return" in r]
     if rows:
+        group = None
+        if runs is not None and any(runs.columns):   # a sweep: runs labelled and banded by their value
+            label = {i: ", ".join(f"{k.split('/', 1)[1]}={v:g}" for k, v in c.items())
+                     for i, c in zip(runs.ids, runs.columns)}
+            rows, group = [{**r, "setting": label.get(r.get("seed"), "")} for r in rows], "setting"
         plot_curves(rows, out / "learning_curve.png", x="env_steps", ys=(*plot_keys, SUCCESS_KEY),
-                    title=title or f"{cfg.env}", reference=references)
+                    title=title or f"{cfg.env}", reference=references, group=group)
     for m in managers:
         m.close()
     return RunResult(state=state, history=history, out_dir=out, wall_clock_s=wall, compile_s=compile_s,
@@ -347,8 +353,10 @@ def _restore_kept(best: dict, state) -> dict:
 
 
 def _scores(row: dict) -> dict:
-    """What a selected model is remembered by: its return, and its success rate where there is one."""
-    return {k: row[k] for k in ("eval/return", SUCCESS_KEY) if k in row}
+    """What a selected model is remembered by: its return, its success rate where there is one,
+    and the same under each perturbed evaluation protocol."""
+    keys = ("eval/return", SUCCESS_KEY, *(f"eval/{n}/{m}" for n in protocol_names(row) for m in ("return", "success_rate")))
+    return {k: row[k] for k in keys if k in row}
 
 
 def decrease_ratio(blind, oracle):
@@ -369,7 +377,18 @@ def summary_returns(selection: dict) -> dict:
     if any(SUCCESS_KEY in v for v in selection.values() if isinstance(v, dict)):
         for k in ("last", "oracle", "blind"):
             out[f"{k}_success_rate"] = selection.get(k, {}).get(SUCCESS_KEY)
+    names = protocol_names(selection.get("last", {}))
+    if names:   # the selected models' returns under each perturbed protocol (selected nominally)
+        out["robust"] = {n: {f"{k}_return": selection.get(k, {}).get(f"eval/{n}/return") for k in KINDS_ORDER}
+                         for n in names}
+        for n in names:
+            if any(f"eval/{n}/success_rate" in v for v in selection.values() if isinstance(v, dict)):
+                out["robust"][n].update({f"{k}_success_rate": selection.get(k, {}).get(f"eval/{n}/success_rate")
+                                         for k in KINDS_ORDER})
     return out
+
+
+KINDS_ORDER = ("last", "oracle", "blind")
 
 
 @jax.jit

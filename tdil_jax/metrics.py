@@ -26,7 +26,8 @@ def eval_row(ev: Mapping, demo_return: Optional[float] = None) -> dict:
       with a score, `eval/tdil_return`,
       `eval/expert_score` and the relative reward `eval/relative_reward` = agent / expert
       score (paper, appendix "Blind model selection"; NaN when the expert scores 0); with
-      `demo_return`, `eval/normalized_return` = mean return / demo return.
+      `demo_return`, `eval/normalized_return` = mean return / demo return. Each perturbed
+      protocol of the outputs (`<name>/return`, ... ) adds the same under `eval/<name>/`.
     """
     ret = float(np.mean(ev["return"]))
     row = {"eval/return": ret, "eval/return_std": float(np.std(ev["return"])),
@@ -39,4 +40,26 @@ def eval_row(ev: Mapping, demo_return: Optional[float] = None) -> dict:
                     BLIND_KEY: agent / expert if expert > 0 else float("nan")})
     if demo_return is not None:
         row["eval/normalized_return"] = ret / demo_return
+    for name in protocol_names(ev):   # perturbed evaluations (tdil_jax.protocols)
+        r = float(np.mean(ev[f"{name}/return"]))
+        row.update({f"eval/{name}/return": r, f"eval/{name}/return_std": float(np.std(ev[f"{name}/return"])),
+                    f"eval/{name}/length": float(np.mean(ev[f"{name}/length"]))})
+        if f"{name}/success" in ev:
+            row[f"eval/{name}/success_rate"] = float(np.mean(np.asarray(ev[f"{name}/success"]) > 0))
+        if demo_return is not None:
+            row[f"eval/{name}/normalized_return"] = r / demo_return
     return row
+
+
+def protocol_names(ev: Mapping) -> list[str]:
+    """The perturbed-evaluation protocols in an evaluator's outputs (`<name>/return` keys)."""
+    return [k[: -len("/return")] for k in ev if k.endswith("/return") and "/" not in k[: -len("/return")]]
+
+
+def robust_panel(protocol_specs) -> tuple[str, ...]:
+    """The learning-curve panel of the normalised return, nominal and under each perturbed
+    protocol of a config's `eval_protocols` (empty when there are none)."""
+    from tdil_jax.protocols import parse_all
+
+    names = [p.name for p in parse_all(protocol_specs)]
+    return ("eval/normalized_return", *(f"eval/{n}/normalized_return" for n in names)) if names else ()

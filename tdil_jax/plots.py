@@ -59,12 +59,16 @@ def plot_curves(
     ys: Sequence[str] = ("eval/return",),
     title: str | None = None,
     reference: float | Mapping[str, float] | None = None,
+    group: str | None = None,
 ) -> pathlib.Path:
     """Plots metric curves to a PNG, written atomically.
 
     One subplot per key of ``ys`` that some row has. If rows carry a ``seed``
     key, each seed gets a thin line and the mean over seeds (± std, on the
-    x range all seeds cover) a thick one.
+    x range all seeds cover) a thick one. With ``group`` (a key of the rows, e.g. a
+    sweep's setting written "bc_weight=100"), the runs of one group share a colour and
+    a label, and the band is drawn per group, over that group's runs only (none for a
+    group of one run).
 
     Args:
       rows: metric rows, e.g. from :func:`read_jsonl`.
@@ -91,6 +95,7 @@ def plot_curves(
     groups: dict[Any, list] = {}
     for r in rows:
         groups.setdefault(r.get("seed") if seeded else None, []).append(r)
+    label_of = {s: str(g[0].get(group)) for s, g in groups.items()} if group and seeded else None
     panels = [(y,) if isinstance(y, str) else tuple(y) for y in ys]
     has = lambda y: any(_curve(g, x, y)[0].size for g in groups.values())
     present = [tuple(y for y in panel if has(y)) for panel in panels]
@@ -106,7 +111,9 @@ def plot_curves(
         for j, y in enumerate(panel):
             curves = [(s, _curve(g, x, y)) for s, g in sorted(groups.items(), key=lambda kv: str(kv[0]))]
             curves = [(s, c) for s, c in curves if c[0].size]
-            if seeded:
+            if label_of is not None:
+                _grouped(ax, curves, label_of, j, y if len(panel) > 1 else None)
+            elif seeded:
                 if len(panel) == 1:
                     for i, (s, (xs, yv)) in enumerate(curves):
                         ax.plot(xs, yv, color=f"C{i % 10}", lw=1.0, alpha=0.55,
@@ -117,22 +124,55 @@ def plot_curves(
                     color = "k" if len(panel) == 1 else f"C{j % 10}"
                     ax.fill_between(gx, mu - sd, mu + sd, color=color, alpha=0.12, lw=0)
                     ax.plot(gx, mu, color=color, lw=2.0,
-                            label=f"{'' if len(panel) == 1 else y + ' '}mean ({len(curves)} seeds)")
+                            label=f"{'' if len(panel) == 1 else _series_name(y) + ' '}mean ({len(curves)} seeds)")
             else:
                 xs, yv = curves[0][1]
-                ax.plot(xs, yv, color=f"C{j % 10}", lw=1.5, marker="." if xs.size < 30 else None, label=y)
+                ax.plot(xs, yv, color=f"C{j % 10}", lw=1.5, marker="." if xs.size < 30 else None,
+                        label=y if len(panel) == 1 else _series_name(y))
             ref = reference.get(y) if isinstance(reference, Mapping) else reference
             if ref is not None:
                 ax.axhline(float(ref), color="tab:red", ls="--", lw=1.2, label="demo")
                 ax.update_datalim([(ax.dataLim.x0, float(ref))])  # keep the line inside the y margins
                 ax.autoscale_view()
-        ax.set_ylabel(panel[0] if len(panel) == 1 else ", ".join(p.split("/")[-1] for p in panel))
+        ax.set_ylabel(panel[0] if len(panel) == 1 else _panel_label(panel))
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize="small")
     axes[-1].set_xlabel(x)
     if title:
         fig.suptitle(title)
     return _save_png(fig, out_png)
+
+
+def _series_name(key: str) -> str:
+    """A curve's name in a panel of several: `eval/<protocol>/x` -> the protocol, `eval/x` ->
+    "nominal" when a protocol's curve shares the panel, else the key's last part."""
+    parts = key.split("/")
+    return parts[1] if len(parts) == 3 and parts[0] == "eval" else "nominal" if parts[0] == "eval" else parts[-1]
+
+
+def _panel_label(panel) -> str:
+    last = {p.split("/")[-1] for p in panel}
+    if len(last) == 1:   # one metric under several protocols
+        return f"{last.pop()}"
+    return ", ".join(p.split("/")[-1] for p in panel)
+
+
+def _grouped(ax, curves, label_of: dict, j: int, key: str | None) -> None:
+    """`plot_curves` with groups: thin lines per run in its group's colour, a band per group of
+    several runs; `key` names the metric in the labels when a panel holds several."""
+    labels = sorted({label_of[s] for s, _ in curves})
+    for g, label in enumerate(labels):
+        mine = [c for s, c in curves if label_of[s] == label]
+        color = f"C{(g + j * len(labels)) % 10}"
+        name = label if key is None else f"{_series_name(key)}, {label}"
+        for i, (xs, yv) in enumerate(mine):
+            ax.plot(xs, yv, color=color, lw=1.0 if len(mine) > 1 else 1.6, alpha=0.55 if len(mine) > 1 else 1.0,
+                    marker="." if xs.size < 30 else None, label=name if i == 0 and len(mine) == 1 else None)
+        mean = _mean_curve(mine) if len(mine) > 1 else None
+        if mean is not None:
+            gx, mu, sd = mean
+            ax.fill_between(gx, mu - sd, mu + sd, color=color, alpha=0.15, lw=0)
+            ax.plot(gx, mu, color=color, lw=2.0, label=f"{name}: mean ({len(mine)} seeds)")
 
 
 def _save_png(fig, out_png: str | os.PathLike) -> pathlib.Path:

@@ -39,6 +39,15 @@ class Cell:
     def values(self, key: str) -> list[float]:
         return [r[key] for r in self.runs if r.get(key) is not None]
 
+    def protocols(self) -> list[str]:
+        """The perturbed evaluation protocols these runs were evaluated under (tdil_jax.protocols)."""
+        return list(next((r["robust"] for r in self.runs if r.get("robust")), {}))
+
+    def robust_values(self, name: str, kind: str = "oracle") -> list[float]:
+        """Per run, the normalised return of its `kind`-selected model under protocol `name`."""
+        return [r["robust"][name][f"{kind}_normalized"] for r in self.runs
+                if r.get("robust", {}).get(name, {}).get(f"{kind}_normalized") is not None]
+
     def final_accuracy(self, key: str) -> list[float]:
         """Per run, `key` in the run's last metrics row that has it (the last chunk's mean)."""
         out = []
@@ -148,6 +157,20 @@ def render(table_dir, name: Optional[str] = None, spec: Optional[Table] = None) 
             acc_body.append(row)
         parts += ["", "Transition-discriminator accuracy at the end of training (mean over seeds; p positives, "
                       "en easy negatives, hn hard negatives):", "", _markdown(acc_header, acc_body)]
+    names = sorted({n for env_cells in cells.values() for c in env_cells.values() for n in c.protocols()})
+    if names:   # a column per perturbed protocol, beside the nominal one, for the same models
+        r_header = ["env", "method", "nominal", *names]
+        r_body = []
+        for env in envs:
+            for col in spec.columns:
+                c = get(env, col)
+                if c is not None:
+                    r_body.append([env, col.header, mean_std(c.values("oracle_normalized")),
+                                   *(mean_std(c.robust_values(n)) for n in names)])
+        parts += ["", "Robust evaluation: the same oracle-selected models, normalised return nominally and "
+                      "under each perturbed protocol (random_start_K: K uniform random first actions; "
+                      "reset_noise_S: reset noise scale S; the same reset keys as the nominal episodes):",
+                  "", _markdown(r_header, r_body)]
     infos = {(i["preset"], i["seeds"], i["env_steps"]) for env_cells in cells.values()
              for i in (c.info for c in env_cells.values())}
     setting = "; ".join(f"config {p}, {s} seeds, {n:,} env steps" for p, s, n in sorted(infos, key=str))

@@ -63,7 +63,8 @@ RANDOM_ACTIONS = 0x4A4D  # fold_in tag of the evaluation's random-action stream
 
 
 def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
-                   score_fn: Optional[Callable] = None, random_steps: int = 0):
+                   score_fn: Optional[Callable] = None, random_steps: int = 0, protocols=(),
+                   reset_envs: Optional[dict] = None):
     """Deterministic evaluation: `episodes` episodes in parallel, each up to `episode_length`.
 
     `policy_fn(actor_params, obs) -> action`. `score_fn(score_params, next_obs [E, obs]) -> [E]`
@@ -72,27 +73,31 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
     paper's Adroit protocol: 5), drawn from a stream of their own so the resets are those of
     `random_steps=0`. An env that reports a per-step `state.metrics["success"]` also gets
     `success` [E]: 1 where an episode succeeded at any of its steps.
+    `protocols` (tdil_jax.protocols.Protocol) add the same episodes under each perturbation,
+    from the same reset keys: `random_start:K` takes K random first steps instead of
+    `random_steps`; `reset_noise:S` resets with `reset_envs[p.name]`, the env built with that
+    noise scale (`protocol_envs`). They report `<name>/return`, `<name>/length` (and
+    `<name>/success`), no score.
     Returns evaluate(actor_params, key, score_params=None) -> dict of [E] arrays.
     """
-    reset = jax.vmap(env.reset)
     step = jax.vmap(env.step)
 
-    def evaluate(actor_params, key, score_params=None):
-        state = reset(jax.random.split(key, episodes))
+    def run(reset_env, n_random, actor_params, key, score_params):
+        state = jax.vmap(reset_env.reset)(jax.random.split(key, episodes))
         zeros = jnp.zeros((episodes,))
         has_success = "success" in state.metrics  # static: the env's metrics are a fixed dict
-        if random_steps:
-            shape = (random_steps, episodes, env.action_size)
+        if n_random:
+            shape = (n_random, episodes, env.action_size)
             noise = jax.random.uniform(jax.random.fold_in(key, RANDOM_ACTIONS), shape, minval=-1.0, maxval=1.0)
 
         def body(carry, t):
             state, alive, ret, score, length, success = carry
             action = policy_fn(actor_params, state.obs)
-            if random_steps:
-                action = jnp.where(t < random_steps, noise[jnp.minimum(t, random_steps - 1)], action)
+            if n_random:
+                action = jnp.where(t < n_random, noise[jnp.minimum(t, n_random - 1)], action)
             nxt = step(state, action)
             ret = ret + alive * nxt.reward
-            if score_fn is not None:
+            if score_params is not None:
                 score = score + alive * score_fn(score_params, nxt.obs)
             if has_success:
                 success = jnp.maximum(success, alive * nxt.metrics["success"])
@@ -107,7 +112,36 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
             out["success"] = success
         return out
 
+    def evaluate(actor_params, key, score_params=None):
+        out = run(env, random_steps, actor_params, key, score_params if score_fn is not None else None)
+        for p in protocols:
+            if p.kind == "random_start":
+                res = run(env, int(p.value), actor_params, key, None)
+            else:
+                res = run(reset_envs[p.name], random_steps, actor_params, key, None)
+            out.update({f"{p.name}/{k}": v for k, v in res.items() if k != "score"})
+        return out
+
     return evaluate
+
+
+def protocol_envs(env_name: str, protocols) -> dict:
+    """name -> the env each `reset_noise` protocol resets with (the env at that noise scale)."""
+    from tdil_jax.envs import make_env
+
+    return {p.name: make_env(env_name, reset_noise_scale=p.value) for p in protocols if p.kind == "reset_noise"}
+
+
+def make_config_evaluator(cfg, env, policy_fn, score_fn: Optional[Callable] = None, protocols=None,
+                          episodes: Optional[int] = None):
+    """`make_evaluator` with a run's settings: its episodes, length, random first steps and
+    evaluation protocols (`cfg.eval_protocols`, or `protocols` given as strings)."""
+    from tdil_jax.protocols import parse_all
+
+    ps = parse_all(cfg.eval_protocols if protocols is None else protocols, cfg.episode_length)
+    return make_evaluator(env, cfg.eval_episodes if episodes is None else episodes, cfg.episode_length,
+                          policy_fn, score_fn=score_fn, random_steps=cfg.eval_random_steps, protocols=ps,
+                          reset_envs=protocol_envs(cfg.env, ps))
 
 
 def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int) -> list[dict]:

@@ -5,6 +5,10 @@ Losses (Haarnoja et al., 2018):
   critic  L_Q  = 1/2 sum_i E[(Q_i(s,a) - y)^2],  y = r + gamma (1 - d) (min_i Qbar_i(s',a') - alpha log pi(a'|s'))
   actor   L_pi = E[alpha log pi(a|s) - min_i Q_i(s,a)],  a ~ pi(.|s)
   alpha   L_a  = E[-log alpha (log pi(a|s) + H_target)],  H_target = -|A|
+Two optional levers a learner may pass (issue 28; left out, the losses are exactly the
+above): a fixed `alpha` instead of exp(log alpha) (the authors' per-task temperature), and
+`q_norm` = c, which scales L_pi by c / mean|Q| (detached; TD3+BC's lambda, Fujimoto & Gu
+2021) so a BC step beside it is not swamped by Q's scale.
 Learning rates sit in the optimiser states (`optax.inject_hyperparams`; each state field is
 declared with the Config field it holds, `hparams.opt_state_of`) and gamma, tau in `hp`, the
 run's `Hparams`, so a sweep may vmap over them without recompiling.
@@ -106,35 +110,46 @@ class SAC:
         loss = 0.5 * jnp.sum(jnp.mean((q - y[:, None]) ** 2, axis=0))
         return loss, {"q": jnp.mean(q), "target_q": jnp.mean(y)}
 
-    def actor_loss(self, actor_params, critic_params, alpha, obs, key, weights):
-        """L_pi on `obs`, each state weighted by `weights` (None: equally)."""
+    def actor_loss(self, actor_params, critic_params, alpha, obs, key, weights, q_norm=None):
+        """L_pi on `obs`, each state weighted by `weights` (None: equally). `q_norm` = c > 0
+        scales it by c / mean|Q| (detached), TD3+BC's lambda; c = 0 or None leaves it as is."""
         mean, log_std = self.actor.apply(actor_params, obs)
         a, logp = sample_action(mean, log_std, key)
         q = jnp.min(self.critic.apply(critic_params, obs, a), -1)
-        return _wmean(alpha * logp - q, weights), {"logp": _wmean(logp, weights)}
+        loss = _wmean(alpha * logp - q, weights)
+        if q_norm is not None:
+            mean_abs_q = jax.lax.stop_gradient(_wmean(jnp.abs(q), weights))
+            loss = loss * jnp.where(q_norm > 0, q_norm / jnp.maximum(mean_abs_q, 1e-6), 1.0)
+        return loss, {"logp": _wmean(logp, weights)}
 
     def alpha_loss(self, log_alpha, logp):
         """L_a from the actor step's mean log-probability."""
         return -log_alpha * jax.lax.stop_gradient(logp + self.target_entropy), {}
 
     # Update steps ---------------------------------------------------------------------
-    def critic_step(self, sac: SACState, batch: Transition, key, hp, reward=None):
+    def critic_step(self, sac: SACState, batch: Transition, key, hp, reward=None, alpha=None):
+        """`alpha`: the temperature to use (default exp(log alpha); a learner's fixed-alpha lever)."""
         reward = batch.reward if reward is None else reward
+        alpha = jnp.exp(sac.log_alpha) if alpha is None else alpha
         params, opt, loss, aux = grad_step(self.critic_loss, sac.critic_params, sac.critic_opt_state,
                                            self.critic_opt, sac.target_critic_params, sac.actor_params,
-                                           jnp.exp(sac.log_alpha), batch, reward, key, hp["gamma"])
+                                           alpha, batch, reward, key, hp["gamma"])
         return sac.replace(critic_params=params, critic_opt_state=opt), {"critic_loss": loss, **aux}
 
-    def actor_alpha_step(self, sac: SACState, obs, key, weights=None):
-        """Actor step, then the temperature step on the same states' log-probabilities."""
+    def actor_alpha_step(self, sac: SACState, obs, key, weights=None, alpha=None, q_norm=None):
+        """Actor step, then the temperature step on the same states' log-probabilities.
+        `alpha` as in `critic_step` (log alpha is still stepped, unused); `q_norm` as in
+        `actor_loss`."""
+        use_alpha = jnp.exp(sac.log_alpha) if alpha is None else alpha
         params, opt, loss, aux = grad_step(self.actor_loss, sac.actor_params, sac.actor_opt_state,
-                                           self.actor_opt, sac.critic_params, jnp.exp(sac.log_alpha), obs,
-                                           key, weights)
+                                           self.actor_opt, sac.critic_params, use_alpha, obs,
+                                           key, weights, q_norm)
         log_alpha, a_opt, a_loss, _ = grad_step(self.alpha_loss, sac.log_alpha, sac.alpha_opt_state,
                                                 self.alpha_opt, aux["logp"])
         sac = sac.replace(actor_params=params, actor_opt_state=opt, log_alpha=log_alpha,
                           alpha_opt_state=a_opt)
-        return sac, {"actor_loss": loss, "alpha": jnp.exp(log_alpha), "entropy": -aux["logp"]}
+        return sac, {"actor_loss": loss, "alpha": jnp.exp(log_alpha) if alpha is None else alpha,
+                     "entropy": -aux["logp"]}
 
     def bc_loss(self, actor_params, obs, action, weight):
         mean, _ = self.actor.apply(actor_params, obs)

@@ -39,8 +39,9 @@ from tdil_jax.demos import load_for
 from tdil_jax.io import write_json
 from tdil_jax.logger import read_jsonl
 from tdil_jax.loop import decrease_ratio, run_slice  # noqa: F401 (run_slice: part of this module's API)
-from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY
+from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, robust_panel
 from tdil_jax.plots import plot_curves
+from tdil_jax.protocols import metric_names as protocol_names
 from tdil_jax.trainer import iterations_done
 
 # what one program may vary per run, all derived from config.py's declarations
@@ -272,6 +273,14 @@ def run_returns(rows: list[dict], demo_return: float, blind_key: str = "eval/rel
         out[f"{k}_normalized"] = None if v is None else v / demo_return
     if SUCCESS_KEY in ev[-1]:  # envs with a success signal (door)
         out["final_success_rate"] = ev[-1][SUCCESS_KEY]
+    oracle_row = max(ev, key=lambda r: r["eval/return"])   # first max wins, as above
+    rows_of = {"final": ev[-1], "oracle": oracle_row, "blind": blind_row}
+    robust = {}
+    for name in protocol_names(ev[-1]):   # the nominally selected models, perturbed
+        robust[name] = {f"{k}_normalized": None if r is None or f"eval/{name}/return" not in r
+                        else r[f"eval/{name}/return"] / demo_return for k, r in rows_of.items()}
+    if robust:
+        out["robust"] = robust
     return out
 
 
@@ -299,6 +308,11 @@ def summarize(rows: list[dict], runs: list[dict], demo_return: float, field: Opt
             entry[f"{k}_normalized"] = _mean_std([r.get(f"{k}_normalized") for r in rs])
         if any("final_success_rate" in r for r in rs):
             entry["final_success_rate"] = _mean_std([r.get("final_success_rate") for r in rs])
+        names = [n for n in rs[0].get("robust", {})]
+        if names:
+            entry["robust"] = {n: {f"{k}_normalized": _mean_std([r.get("robust", {}).get(n, {}).get(f"{k}_normalized")
+                                                                 for r in rs]) for k in ("final", "oracle", "blind")}
+                               for n in names}
         table.append(entry)
     return table
 
@@ -307,12 +321,15 @@ def format_table(table: list[dict], field: Optional[str]) -> str:
     def f(ms):
         return "-" if ms["mean"] is None else f"{ms['mean']:.3f} ± {ms['std']:.3f}"
 
-    head = f"{field or 'runs':>12}  {'seeds':>5}  {'final':>15}  {'oracle':>15}  {'blind':>15}"
+    names = list(table[0].get("robust", {})) if table else []   # perturbed protocols: final model
+    head = (f"{field or 'runs':>12}  {'seeds':>5}  {'final':>15}  {'oracle':>15}  {'blind':>15}"
+            + "".join(f"  {n:>18}" for n in names))
     lines = [head, "-" * len(head)]
     for e in table:
         v = "-" if e["value"] is None else format_value(e["value"])
         lines.append(f"{v:>12}  {len(e['runs']):>5}  {f(e['final_normalized']):>15}  "
-                     f"{f(e['oracle_normalized']):>15}  {f(e['blind_normalized']):>15}")
+                     f"{f(e['oracle_normalized']):>15}  {f(e['blind_normalized']):>15}"
+                     + "".join(f"  {f(e['robust'][n]['final_normalized']):>18}" for n in names))
     return "\n".join(lines)
 
 
@@ -387,7 +404,8 @@ def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple]
     columns = [{} if field is None else _value_columns(field, values[i // seeds]) for i in range(R)]
     res = loop.run(batched.trainer, out, runs=loop.Runs(batched, seed_of, run_ids, columns, init, place),
                    resume=resume, quiet=quiet, demo_return=demo_return, deadline_s=deadline_s,
-                   plot_keys=("eval/normalized_return", "eval/relative_reward"),
+                   plot_keys=tuple(k for k in ("eval/normalized_return", robust_panel(cfg.eval_protocols),
+                                               "eval/relative_reward") if k),
                    references={"eval/normalized_return": 1.0},
                    title=f"{cfg.env}: {R} runs" + ("" if field is None else f", sweep over {field}"),
                    run_info={"algo": cfg.method, "demo_return": demo_return,

@@ -26,7 +26,7 @@ from tdil_jax import hparams as hparams_lib
 from tdil_jax import rewards as rewards_lib
 from tdil_jax.hparams import Hparams, opt_state_of
 from tdil_jax.networks import PairDiscriminator
-from tdil_jax.rollout import make_evaluator
+from tdil_jax.rollout import make_config_evaluator
 from tdil_jax.sac import adam, grad_step
 from tdil_jax.trainer import Trainer, TrainState, UpdateCarry, build_trainer, make_base
 from tdil_jax.types import ExpertData, Transition, expert_batch, expert_data, expert_indices, sample_expert  # noqa: F401
@@ -56,6 +56,10 @@ class TDIL:
         self.gail_opt = adam(cfg.gail_lr)
         self.use_gail = cfg.effective_beta > 0
         self.use_bc = cfg.effective_bc_weight > 0
+        # levers beyond the paper (config.py): each part is in the program only when switched on
+        self.use_q_norm = cfg.q_norm > 0
+        self.use_relative = cfg.relative_reward > 0
+        self.use_fixed_alpha = cfg.fixed_alpha > 0
         self.obs_size, self.action_size = obs_size, action_size
 
     def logit(self, params, x, y):
@@ -63,6 +67,13 @@ class TDIL:
 
     def gail_logit(self, params, s, a):
         return self.gail.apply(params, s, a)
+
+    def alpha(self, sac_state, hp):
+        """The temperature SAC's steps use: None (SAC's own exp(log alpha)), or with the
+        fixed-alpha lever switched on, `hp["fixed_alpha"]` where it is > 0."""
+        if not self.use_fixed_alpha:
+            return None
+        return jnp.where(hp["fixed_alpha"] > 0, hp["fixed_alpha"], jnp.exp(sac_state.log_alpha))
 
     def hparams(self) -> Hparams:
         """The config's own `Hparams` (a single run's, unswept)."""
@@ -193,19 +204,23 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         agent = buffer_lib.sample(buf, k_abatch, B)
         e_idx = expert_indices(t.expert, k_ebatch, B)
         expert = expert_batch(t.expert, e_idx)
-        if amortised:  # stored R_TDIL (insert time / last relabel), fresh R_IRL
-            r_agent = tdil.reward(t, agent, hp, r_tdil=agent.reward)
-            r_expert = tdil.reward(t, expert, hp, r_tdil=t.expert_reward[e_idx])
+        if amortised:  # stored R_TDIL (insert time / last relabel)
+            rt_agent, rt_expert = agent.reward, t.expert_reward[e_idx]
         else:
-            r_agent = tdil.reward(t, agent, hp)
-            r_expert = tdil.reward(t, expert, hp)
+            rt_agent, rt_expert = tdil.tdil_reward(t, agent.next_obs, hp), tdil.tdil_reward(t, expert.next_obs, hp)
+        if tdil.use_relative:  # (lever) R_TDIL over the expert batch's mean R_TDIL
+            rt_agent, rt_expert = rewards_lib.relative(rt_agent, rt_expert, hp["relative_reward"])
+        r_agent = tdil.reward(t, agent, hp, r_tdil=rt_agent)   # with a fresh R_IRL when beta > 0
+        r_expert = tdil.reward(t, expert, hp, r_tdil=rt_expert)
+        alpha = tdil.alpha(sac_state, hp)
         # 4. actor + alpha on filtered agent states
         keep = rewards_lib.actor_filter_mask(r_agent, r_expert, hp["actor_filter"])
-        sac_state, m_a = sac.actor_alpha_step(sac_state, agent.obs, k_actor, weights=keep)
+        sac_state, m_a = sac.actor_alpha_step(sac_state, agent.obs, k_actor, weights=keep, alpha=alpha,
+                                              q_norm=hp["q_norm"] if tdil.use_q_norm else None)
         # 5-6. critic on agent batch, then on expert batch
-        sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent)
+        sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent, alpha=alpha)
         if cfg.expert_critic_step:
-            sac_state, m_ce = sac.critic_step(sac_state, expert, k_critic_e, hp, reward=r_expert)
+            sac_state, m_ce = sac.critic_step(sac_state, expert, k_critic_e, hp, reward=r_expert, alpha=alpha)
             m["expert_critic_loss"] = m_ce["critic_loss"]
         # 7. BC
         if tdil.use_bc:
@@ -217,8 +232,7 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
                                 "actor_filter_kept": jnp.mean(keep)})
         return c._replace(sac=sac_state, extra=t), m
 
-    evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic,
-                               score_fn=tdil.score, random_steps=cfg.eval_random_steps)
+    evaluator = make_config_evaluator(cfg, env, sac.act_deterministic, score_fn=tdil.score)
 
     def evaluate(state: TrainState, key):
         t = state.extra

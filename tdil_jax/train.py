@@ -25,6 +25,7 @@ from tdil_jax import cli, cpu_note, demos, loop
 from tdil_jax.algorithms import make_trainer
 from tdil_jax.config import VARIANTS
 from tdil_jax.io import write_json
+from tdil_jax.metrics import robust_panel
 
 
 PLOT_KEYS = {"tdil": ("eval/normalized_return", "eval/tdil_return", "eval/relative_reward",
@@ -33,6 +34,14 @@ PLOT_KEYS = {"tdil": ("eval/normalized_return", "eval/tdil_return", "eval/relati
              "gail": ("eval/normalized_return", "reward/agent", "gail/acc"),
              "pwil": ("eval/normalized_return", "train/return")}
 RESUMABLE = (*VARIANTS, "bc", "gail", "pwil")
+
+
+def plot_keys(cfg) -> tuple:
+    """The learning curve's panels for `cfg`: the algorithm's, and the normalised return under
+    each perturbed evaluation protocol beside the nominal one."""
+    keys = PLOT_KEYS.get(cfg.algo, ("eval/normalized_return", "train/return"))
+    robust = robust_panel(cfg.eval_protocols)
+    return (keys[0], robust, *keys[1:]) if robust else keys
 
 
 def print_cpu_note(cfg, env_and_demo, cpu_preset: bool = False) -> None:
@@ -52,7 +61,7 @@ def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_de
     trainer = make_trainer(cfg, demo, env)
     res = loop.run(trainer, out, quiet=quiet, resume=resume, demo_return=demo_return,
                    references={"eval/normalized_return": 1.0},
-                   plot_keys=PLOT_KEYS.get(cfg.algo, ("eval/normalized_return", "train/return")),
+                   plot_keys=plot_keys(cfg),
                    run_info={"algo": cfg.method, "demo_return": demo_return,
                              "demo": cfg.demo or f"shipped:{cfg.env}"},
                    deadline_s=deadline_s)
@@ -62,6 +71,8 @@ def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_de
     for k in ("last", "oracle", "blind"):
         v = summary[f"{k}_return"]
         summary[f"{k}_normalized"] = None if v is None else v / demo_return
+        for r in summary.get("robust", {}).values():   # perturbed protocols (tdil_jax.protocols)
+            r[f"{k}_normalized"] = None if r[f"{k}_return"] is None else r[f"{k}_return"] / demo_return
     summary.update(preset=cfg.preset, config=cfg.to_dict())
     write_json(Path(out) / "summary.json", summary)
     return res, summary
@@ -129,7 +140,7 @@ def _main(args) -> int:
     path = f", reward path {cfg.reward_path}" if cfg.algo == "tdil" else ""
     print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {cfg.total_env_steps:,} env steps, "
           f"{cfg.num_envs} envs{path} -> {out}", file=sys.stderr)
-    print_cpu_note(cfg, env_and_demo, args.cpu)
+    print_cpu_note(cfg, env_and_demo, cfg.preset.startswith("cpu"))
     res, s = run_tdil(cfg, out, quiet=args.quiet, resume=bool(args.resume), env_and_demo=env_and_demo,
                       deadline_s=cli.time_limit(args))
     def fmt(v):
@@ -174,7 +185,7 @@ def _main_sweep(args) -> int:
     values = "" if parsed is None else f" x {parsed[0]}=" + ",".join(sweep.format_value(v) for v in parsed[1])
     print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {n_runs} runs ({seeds} seeds{values}) in one "
           f"program, {cfg.total_env_steps:,} env steps each -> {out}", file=sys.stderr)
-    print_cpu_note(cfg, env_and_demo, args.cpu)
+    print_cpu_note(cfg, env_and_demo, cfg.preset.startswith("cpu"))
     sweep.run_sweep(cfg, out, seeds=seeds, sweep=parsed, quiet=args.quiet, env_and_demo=env_and_demo,
                     resume=bool(args.resume), deadline_s=cli.time_limit(args))
     return 0

@@ -19,7 +19,7 @@ from tdil_jax import buffer as buffer_lib
 from tdil_jax import hparams as hparams_lib
 from tdil_jax.envs import BatchedEnv, EnvState, make_env
 from tdil_jax.hparams import Hparams
-from tdil_jax.rollout import make_env_step, make_evaluator, make_prefill
+from tdil_jax.rollout import make_config_evaluator, make_env_step, make_prefill
 from tdil_jax.sac import SAC, SACState
 
 
@@ -144,8 +144,7 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, learne
         return init_base(cfg, benv, sac, k_base, hparams, extra=init_extra(k_extra))
 
     if evaluate is None:
-        evaluator = make_evaluator(env, cfg.eval_episodes, cfg.episode_length, sac.act_deterministic,
-                                   random_steps=cfg.eval_random_steps)
+        evaluator = make_config_evaluator(cfg, env, sac.act_deterministic)
 
         def evaluate(state: TrainState, key):
             return evaluator(state.sac.actor_params, key)

@@ -2,7 +2,8 @@ import dataclasses
 
 import pytest
 
-from tdil_jax.config import Config, ConfigError, coerce, load_yaml, make_config
+from tdil_jax import cli
+from tdil_jax.config import PRESETS, Config, ConfigError, coerce, load_yaml, make_config
 
 
 @pytest.mark.parametrize("field,value,match", [
@@ -61,8 +62,6 @@ MJX = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 def _cli_config(argv):
     import argparse
 
-    from tdil_jax import cli
-
     p = argparse.ArgumentParser()
     cli.add_config_args(p)
     return cli.config_from_args(p.parse_args(argv)), p.format_help()
@@ -80,8 +79,10 @@ def test_reference_is_the_authors_setting_in_full_on_every_task():
         assert (c.reward_path, c.relabel_every, c.buffer_size, c.gamma) == ("faithful", 0, 1_000_000, 0.99)
         assert c.hidden_sizes == c.disc_hidden_sizes == (256, 256, 256)
         assert (c.actor_lr, c.critic_lr, c.disc_lr, c.alpha_pos, c.disc_tau) == (3e-4, 3e-4, 3e-4, 0.99, 1e-4)
-        same = {k: v for k, v in c.to_dict().items() if k != "env"}
-        assert same == {k: v for k, v in cfgs["hopper"].to_dict().items() if k != "env"}
+        # the robust evaluation protocols scale with each env's own reset noise (PRESETS)
+        same = {k: v for k, v in c.to_dict().items() if k not in ("env", "eval_protocols")}
+        assert same == {k: v for k, v in cfgs["hopper"].to_dict().items() if k not in ("env", "eval_protocols")}
+        assert c.eval_protocols == PRESETS[env]["eval_protocols"]
     fast = make_config("hopper")
     assert fast.preset == "default" and fast.num_envs == 128  # the fast preset stays the default
 
@@ -91,6 +92,13 @@ def test_config_flag_names_and_files(tmp_path):
     assert c.preset == "default"
     assert "reference" in help_text and "hopper_fast" in help_text   # --help lists the names
     assert _cli_config(["--env", "hopper", "--cpu"])[0].preset == "cpu"
+    # without an accelerator (this suite's CPU) the MuJoCo tasks default to the CPU preset;
+    # --gpu-preset keeps the GPU-sized one; the cheap probe envs keep their own preset
+    assert _cli_config(["--env", "hopper"])[0].preset == "cpu"
+    c = _cli_config(["--env", "hopper", "--gpu-preset"])[0]
+    assert (c.preset, c.num_envs) == ("default", 128)
+    with pytest.raises(cli.UsageError, match="--cpu and --gpu-preset"):
+        _cli_config(["--env", "hopper", "--cpu", "--gpu-preset"])
     assert _cli_config(["--env", "hopper", "--cpu", "--config", "reference"])[0].preset == "cpu+reference"
     c, _ = _cli_config(["--env", "hopper", "--config", "hopper_fast", "--set", "batch_size=256"])
     assert (c.preset, c.reward_path, c.batch_size) == ("hopper_fast", "split_bf16", 256)

@@ -51,23 +51,41 @@ def test_physics_bound_env_gets_no_learning_estimate():
     assert "short look" not in note
 
 
-def test_train_cli_prints_the_note_before_training(tmp_path):
-    """From a fresh process, the hopper command says so within two minutes (here: before compile)."""
+def _notes_of(argv, tmp_path, count: int):
+    """The first `count` 'note:' lines of a fresh `python -m tdil_jax.train ARGV` process, the
+    lines before them, and the seconds they took (the process is then killed)."""
     env = {**os.environ, "MUJOCO_GL": "disable"}
     t0 = time.time()
-    p = subprocess.Popen([sys.executable, "-m", "tdil_jax.train", "--env", "hopper", "--quiet",
-                          "--out", str(tmp_path / "run")], stderr=subprocess.PIPE, text=True, env=env)
+    p = subprocess.Popen([sys.executable, "-m", "tdil_jax.train", *argv, "--quiet", "--out", str(tmp_path / "run")],
+                         stderr=subprocess.PIPE, text=True, env=env)
     try:
         lines = []
         for line in p.stderr:
             lines.append(line)
-            if line.startswith("note:"):
+            if sum(ln.startswith("note:") for ln in lines) == count:
                 break
         elapsed = time.time() - t0
     finally:
         p.kill()
         p.wait()
-    notes = [ln for ln in lines if ln.startswith("note:")]
-    assert len(notes) == 1, "".join(lines)
-    assert "CPU run" in notes[0] and "python -m tdil_jax.train --env hopper --cpu --steps" in notes[0]
+    return [ln for ln in lines if ln.startswith("note:")], lines, elapsed
+
+
+def test_train_cli_on_a_cpu_runs_the_cpu_preset_and_says_so(tmp_path):
+    """From a fresh process, the README's main command on a machine without an accelerator
+    runs the --cpu preset: one line says so and names --gpu-preset, then the ETA line prices
+    that preset; within two minutes (here: before compile)."""
+    notes, lines, elapsed = _notes_of(["--env", "hopper"], tmp_path, 2)
+    assert len(notes) == 2, "".join(lines)
+    assert "runs the --cpu preset" in notes[0] and "--gpu-preset" in notes[0]
+    assert any("(cpu config)" in ln for ln in lines), "".join(lines)
+    assert "CPU run" in notes[1] and "at the --cpu preset would take" in notes[1]
+    assert "python -m tdil_jax.train --env hopper --cpu --steps" in notes[1]
     assert elapsed < 120
+
+
+def test_gpu_preset_flag_keeps_the_gpu_sized_preset_on_a_cpu(tmp_path):
+    """--gpu-preset: the env's GPU-sized preset, and the ETA line says what it would cost here."""
+    notes, lines, _ = _notes_of(["--env", "hopper", "--gpu-preset"], tmp_path, 1)
+    assert len(notes) == 1 and "at these settings would take" in notes[0], "".join(lines)
+    assert any("(default config)" in ln and "128 envs" in ln for ln in lines), "".join(lines)

@@ -43,16 +43,25 @@ def env_kwargs(name: str) -> dict[str, Any]:
     return dict(MJX_ENVS.get(name, {}))
 
 
-def make_env(name: str):
-    """Builds the environment `name` with the reference settings."""
+# envs whose reset takes a noise scale (the `reset_noise` evaluation protocol, tdil_jax.protocols)
+RESET_NOISE_ENVS: tuple[str, ...] = (*MJX_ENVS, "point")
+
+
+def make_env(name: str, reset_noise_scale: float | None = None):
+    """Builds the environment `name` with the reference settings; `reset_noise_scale` replaces
+    the env's own reset noise (only for RESET_NOISE_ENVS; the `reset_noise` protocol)."""
     _check(name)
+    noise = {} if reset_noise_scale is None else {"reset_noise_scale": float(reset_noise_scale)}
+    if noise and name not in RESET_NOISE_ENVS:
+        raise UnknownEnvError(f"environment {name!r} has no reset-noise scale; the reset_noise protocol "
+                              f"runs on {', '.join(RESET_NOISE_ENVS)} (random_start runs on any env)")
     if name in PROBE_ENVS:
-        return PROBE_ENVS[name]()
+        return PROBE_ENVS[name](**noise)
     if name in OWN_ENVS:
         return OWN_ENVS[name]()
     from brax import envs as brax_envs
 
-    return brax_envs.get_environment(name, backend="mjx", **MJX_ENVS[name])
+    return brax_envs.get_environment(name, backend="mjx", **MJX_ENVS[name], **noise)
 
 
 def _check(name: str) -> None:
@@ -60,5 +69,5 @@ def _check(name: str) -> None:
         raise UnknownEnvError(f"unknown environment {name!r}; known: {', '.join(KNOWN_ENVS)}")
 
 
-__all__ = ["BatchedEnv", "EnvState", "EnvUnavailableError", "KNOWN_ENVS", "UnknownEnvError", "env_kwargs",
-           "make_env"]
+__all__ = ["BatchedEnv", "EnvState", "EnvUnavailableError", "KNOWN_ENVS", "RESET_NOISE_ENVS", "UnknownEnvError",
+           "env_kwargs", "make_env"]

@@ -87,18 +87,23 @@ class PointMass(_ProbeBase):
     """A point in the plane moved by its action toward a goal at (1, 1).
 
     obs = position (2), action = velocity command in [-1, 1]^2, x' = x + 0.1 a,
-    reward = -|x' - goal|. Starts uniformly in [-1, 0]^2. Never terminates.
+    reward = -|x' - goal|. Starts uniformly within `reset_noise_scale` (0.5) of (-0.5, -0.5),
+    i.e. in [-1, 0]^2. Never terminates.
     """
 
     obs_dim = 2
     act_dim = 2
     goal = (1.0, 1.0)
 
+    def __init__(self, reset_noise_scale: float = 0.5):
+        self.reset_noise_scale = float(reset_noise_scale)
+
     def _obs(self, qpos, qvel):
         return qpos
 
     def reset(self, rng: jax.Array) -> State:
-        qpos = jax.random.uniform(rng, (2,), minval=-1.0, maxval=0.0)
+        s = self.reset_noise_scale
+        qpos = jax.random.uniform(rng, (2,), minval=-0.5 - s, maxval=-0.5 + s)
         return self.reset_to(qpos, jnp.zeros((0,)))
 
     def step(self, state: State, action: jax.Array) -> State:
