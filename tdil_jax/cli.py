@@ -71,15 +71,11 @@ def wants_cpu_preset(args) -> bool:
     return True
 
 
-def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
+def explicit_overrides(args, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The fields the command line sets itself (--config's YAML, --set, the named flags)."""
     overrides: dict[str, Any] = {}
-    cpu = wants_cpu_preset(args)
-    if cpu:
-        overrides["preset"] = "cpu"
     if args.config:
-        name, path = resolve_config(args.config)
-        overrides["preset"] = f"cpu+{name}" if cpu else name
-        overrides.update(load_yaml(path))
+        overrides.update(load_yaml(resolve_config(args.config)[1]))
     for item in args.set:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}: expected FIELD=VALUE, e.g. --set batch_size=512")
@@ -91,6 +87,18 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
     for k, attr in (("total_env_steps", "steps"), ("seed", "seed"), ("num_envs", "num_envs")):
         if getattr(args, attr, None) is not None:
             overrides[k] = getattr(args, attr)
+    return overrides
+
+
+def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
+    cpu = wants_cpu_preset(args)
+    overrides: dict[str, Any] = {}
+    if cpu:
+        overrides["preset"] = "cpu"
+    if args.config:
+        name, _ = resolve_config(args.config)
+        overrides["preset"] = f"cpu+{name}" if cpu else name
+    overrides.update(explicit_overrides(args, extra))
     cfg = make_config(args.env or args.default_env, overrides, cpu=cpu)
     if args.num_envs is not None and "updates_per_env_step" not in overrides:
         # keep a whole number of updates per iteration when only num_envs changes

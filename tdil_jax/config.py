@@ -369,7 +369,8 @@ CPU_PRESET: dict[str, Any] = dict(
     batch_size=64,                   # ref. 256: SAC and D updates 4x cheaper
     hidden_sizes=(256, 256),         # ref. 3x256: the shipped demos' experts used 2x256; half the SAC cost
     disc_hidden_sizes=(128, 128),    # ref. 3x256: one 128x128 matmul per (s', s_e) pair, ~8x cheaper reward
-    reward_path="split_bf16",        # bf16 hidden matmuls: 2x fp32 on an avx512_bf16 CPU, within 2 % of faithful
+    reward_path="split_bf16",        # bf16 hidden matmuls: 2x fp32 on an avx512_bf16 CPU, within 2 % of faithful;
+                                     # the train CLI measures split against it and keeps the faster (cpu_note)
     relabel_every=2_500,             # amortised R_TDIL: stored at insert; buffer + demo relabelled every 10k env steps
     buffer_size=200_000,             # ref. 1e6: the run's length, so nothing is dropped either way
     warmup_steps=2000, chunk_env_steps=5000, eval_every=10_000, eval_episodes=5, checkpoint_every=20_000,

@@ -154,3 +154,16 @@ def cpu_note(cfg: Config, obs_size: int, action_size: int, expert_next_obs, *, c
     return (f"note: no GPU here, this is a CPU run: {cfg.total_env_steps:,} env steps at {what} would take "
             f"about {fmt_duration(est)} on this machine (cost model, compile excluded; the progress bar's ETA "
             f"is measured); for a short look that ends in about 10 minutes on 2 cores: {look}. Carrying on.")
+
+
+def faster_reward_path(cfg: Config, obs_size: int, expert_next_obs, margin: float = 1.1) -> tuple[str, dict]:
+    """`split_bf16` where its bf16 hidden matmuls beat fp32 `split` on this CPU by `margin`
+    (CPUs with avx512_bf16 / AMX: about 2x), else `split` (exact to fp32 rounding; on CPUs
+    without native bf16 it is emulated and no faster: on the development CPU, AVX-512 without
+    avx512_bf16, 0.21 vs 0.19-0.24 M pairs/s). Returns (path, pairs/s per path), measured here
+    in about a second each."""
+    import dataclasses
+
+    rates = {p: measured_rates(dataclasses.replace(cfg, reward_path=p), obs_size, expert_next_obs)["pairs_per_s"]
+             for p in ("split", "split_bf16")}
+    return ("split_bf16" if rates["split_bf16"] >= margin * rates["split"] else "split"), rates

@@ -35,7 +35,7 @@ import numpy as np
 from tdil_jax import buffer as buffer_lib
 from tdil_jax.checkpoint import Checkpointer
 from tdil_jax.io import write_json
-from tdil_jax.logger import MetricsLogger, Progress
+from tdil_jax.logger import MetricsLogger, Progress, read_jsonl
 from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.plots import plot_curves
 from tdil_jax.protocols import metric_names as protocol_names
@@ -233,7 +233,8 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
                 break
     logger.close()
     wall = time.time() - t_start
-    rows = [r for r in _read_rows(out) if "eval/return" in r]
+    rows = [r for r in (read_jsonl(out / "metrics.jsonl") if (out / "metrics.jsonl").is_file() else [])
+            if "eval/return" in r]
     if rows:
         group = None
         if runs is not None and any(runs.columns):   # a sweep: runs labelled and banded by their value
@@ -403,10 +404,3 @@ def _params_finite(tree):
 
 def _chunks_done(cfg, env_steps: int) -> int:
     return max(0, (env_steps - cfg.warmup_iterations * cfg.num_envs) // cfg.chunk_env_steps)
-
-
-def _read_rows(out: Path) -> list[dict]:
-    p = out / "metrics.jsonl"
-    if not p.exists():
-        return []
-    return [json.loads(line) for line in p.read_text().splitlines() if line.strip()]

@@ -23,6 +23,7 @@ from typing import Optional
 
 import numpy as np
 
+from tdil_jax.logger import read_jsonl
 from tdil_jax.paper import TABLES, Column, Table
 
 ACC = (("p", "td/acc_pos"), ("en", "td/acc_easy"), ("hn", "td/acc_hard"))
@@ -62,17 +63,13 @@ class ReportError(ValueError):
     """The directory holds nothing to render."""
 
 
-def _read_rows(path: Path) -> list[dict]:
-    return [json.loads(l) for l in path.read_text().splitlines() if l.strip()] if path.is_file() else []
-
-
 def load_cells(table_dir) -> dict[str, dict[tuple, Cell]]:
     """{env: {(program, swept value or None): Cell}} of every finished program under table_dir."""
     out: dict[str, dict[tuple, Cell]] = {}
     for env_dir in sorted(p for p in Path(table_dir).iterdir() if p.is_dir()):
         for run_dir in sorted(p for p in env_dir.iterdir() if (p / "results.json").is_file()):
             res = json.loads((run_dir / "results.json").read_text())
-            rows = _read_rows(run_dir / "metrics.jsonl")
+            rows = read_jsonl(run_dir / "metrics.jsonl") if (run_dir / "metrics.jsonl").is_file() else []
             info = {"env_steps": res.get("env_steps"), "seeds": res.get("seeds"), "preset": res.get("preset")}
             groups: dict = {}
             for run in res["runs"]:

@@ -123,6 +123,7 @@ def aggregate(r_irl, r_tdil, beta):
 def relative(r_agent, r_expert, on):
     """The relative-reward lever (config `relative_reward`): both batches' R_TDIL divided by the
     expert batch's mean R_TDIL (detached) where `on` > 0, else unchanged; on the demo the
-    reward is then about 1 per step, so Q is about 1 / (1 - gamma) (paper §4.3's relative reward)."""
+    reward is then about 1 per step, so Q is about 1 / (1 - gamma) (the paper's relative
+    reward, §4.6)."""
     scale = jax.lax.stop_gradient(jnp.where(on > 0, 1.0 / jnp.maximum(jnp.mean(r_expert), 1e-6), 1.0))
     return r_agent * scale, r_expert * scale

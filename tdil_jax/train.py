@@ -44,6 +44,22 @@ def plot_keys(cfg) -> tuple:
     return (keys[0], robust, *keys[1:]) if robust else keys
 
 
+def cpu_reward_path(cfg, env_and_demo, explicit: dict):
+    """Under the CPU preset, TDIL's reward path measured on the spot: split_bf16 only where this
+    CPU's bf16 matmuls are faster (tdil_jax.cpu_note.faster_reward_path), unless the command
+    line chose one; one line says which and why."""
+    import dataclasses
+
+    if not cfg.preset.startswith("cpu") or cfg.algo != "tdil" or "reward_path" in explicit:
+        return cfg
+    demo = env_and_demo[1]
+    path, rates = cpu_note.faster_reward_path(cfg, demo.obs_size, demo.next_obs)
+    print(f"note: reward path {path} (measured here: split {rates['split'] / 1e6:.2f}, split_bf16 "
+          f"{rates['split_bf16'] / 1e6:.2f} M pairs/s; bf16 is used only where it is >= 10 % faster); "
+          f"--reward-path sets it", file=sys.stderr, flush=True)
+    return dataclasses.replace(cfg, reward_path=path)
+
+
 def print_cpu_note(cfg, env_and_demo, cpu_preset: bool = False) -> None:
     """On a machine without an accelerator, one line: how long this run would take here, and
     the flags of a short look (tdil_jax.cpu_note)."""
@@ -136,6 +152,8 @@ def _main(args) -> int:
         cfg = cli.config_from_args(args, extra)
         out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seed{cfg.seed}")
     env_and_demo = demos.load_for(cfg)  # validate the demo before anything is written or compiled
+    if not args.resume:
+        cfg = cpu_reward_path(cfg, env_and_demo, cli.explicit_overrides(args, extra))
     cli.check_writable(out)
     path = f", reward path {cfg.reward_path}" if cfg.algo == "tdil" else ""
     print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {cfg.total_env_steps:,} env steps, "
@@ -180,6 +198,8 @@ def _main_sweep(args) -> int:
     if not args.resume:
         out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seeds{seeds}{tag}")
     env_and_demo = demos.load_for(cfg)
+    if not args.resume:
+        cfg = cpu_reward_path(cfg, env_and_demo, cli.explicit_overrides(args, _overrides(args)))
     cli.check_writable(out)
     n_runs = seeds * (1 if parsed is None else len(parsed[1]))
     values = "" if parsed is None else f" x {parsed[0]}=" + ",".join(sweep.format_value(v) for v in parsed[1])

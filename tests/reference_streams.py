@@ -9,6 +9,21 @@ reward), wall-clock times left out.
 Inputs are pinned here: the demo is tests/data/streams_demo.npz and each config is rebuilt
 from its full field dict in streams_ref.json, so preset changes do not move the reference.
 Only public, stable entry points are called (train.run_tdil, loop.run, make_sac_trainer).
+
+The JSON records the platform it was made on (tests/platform_ref.py). There the streams must
+match bit for bit; on any other platform `compare` allows each float array a difference of
+PORTABLE_RTOL x its largest magnitude (+ PORTABLE_ATOL), integers, booleans and keys exactly.
+Why that bound (measured with `python tests/reference_streams.py --spread`, numbers beside
+`SPREAD` below): these streams are short (80 updates of 16-unit networks), so rounding has
+little room to be amplified into chaos; the same math summed in another order (a vmapped
+run) moves the arrays by at most 1.8e-5 of their scale, and PORTABLE_RTOL = 1e-3 leaves a
+factor 54 above it. A real change of the math moves what it touches by 1e-2 and more:
+`python tests/reference_streams.py --check --mutation NAME` runs the streams with one such
+change, a sign flipped in the BC loss (`bc_sign`) or the expert critic step dropped
+(`no_expert_critic`), and the portable comparison fails on each, by factors of 25 and more.
+(On the development CPU no XLA option tried moves a bit of these programs: --xla_cpu_max_isa
+AVX2 / SSE4_2, XNNPACK off, vector width 128, fast math, O0, platform-dependent math off,
+multi-threaded Eigen; so tests/test_portable_refs.py forces the portable path instead.)
 """
 
 from __future__ import annotations
@@ -71,6 +86,56 @@ def flat(prefix: str, tree) -> dict:
 # JSON files of a run directory whose bytes are deterministic (no wall-clock times)
 RUN_FILES = ("config.json", "selection.json")
 
+# The portable bound: |got - want| <= PORTABLE_ATOL + PORTABLE_RTOL * max|want| per array.
+PORTABLE_RTOL, PORTABLE_ATOL = 1e-3, 1e-6
+# The bound's basis (`--spread`, on the development CPU, 2026-12-17): the TDIL stream trained as
+# run 0 of a 2-seed program (batched matmuls: the same math summed in another order) differs
+# from the single-run reference in 86 of its arrays by at most 1.8e-5 of an array's scale;
+# integers, counters and keys stay equal. 1e-3 leaves a factor 54 for another CPU's
+# reordering. The deliberate changes of `--mutation` exceed it: bc_sign moves the first
+# evaluation's return by 1.02 (bound 0.041) and the actor's parameters by far more.
+SPREAD = {"vmapped_run0_vs_single": 1.8e-5}
+
+
+def compare(saved: dict, got: dict, exact: bool) -> list[str]:
+    """The arrays of `got` that differ from `saved` (name -> array): bit for bit when `exact`,
+    else beyond the portable bound (non-float arrays always exactly). One line per array."""
+    bad = []
+    for k in sorted(set(saved) | set(got)):
+        if k not in saved or k not in got:
+            bad.append(f"{k}: only in {'the run' if k in got else 'the reference'}")
+            continue
+        w, g = np.asarray(saved[k]), np.asarray(got[k])
+        if w.dtype != g.dtype or w.shape != g.shape:
+            bad.append(f"{k}: {g.dtype}{g.shape} where the reference has {w.dtype}{w.shape}")
+        elif exact or not np.issubdtype(w.dtype, np.floating):
+            if not np.array_equal(w, g, equal_nan=True):
+                bad.append(f"{k}: differs{'' if exact else ' (not a float: must match exactly)'}")
+        else:
+            scale = float(np.max(np.abs(w))) if w.size else 0.0
+            err = float(np.max(np.abs(g.astype(np.float64) - w))) if w.size else 0.0
+            same_nan = np.array_equal(np.isnan(w), np.isnan(g))
+            if not same_nan or err > PORTABLE_ATOL + PORTABLE_RTOL * scale:
+                bad.append(f"{k}: max |diff| {err:.3g} > bound {PORTABLE_ATOL + PORTABLE_RTOL * scale:.3g} "
+                           f"(rtol {PORTABLE_RTOL:g} x scale {scale:.3g})")
+    return bad
+
+
+def close_json(a, b, path: str = "") -> list[str]:
+    """Where two JSON values differ beyond the portable bound (numbers) or at all (the rest)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        if a.keys() != b.keys():
+            return [f"{path}: keys {sorted(set(a) ^ set(b))} differ"]
+        return [m for k in a for m in close_json(a[k], b[k], f"{path}/{k}")]
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{path}: lengths {len(a)} != {len(b)}"]
+        return [m for i, (x, y) in enumerate(zip(a, b)) for m in close_json(x, y, f"{path}[{i}]")]
+    if isinstance(a, float) and isinstance(b, float):
+        ok = abs(a - b) <= PORTABLE_ATOL + PORTABLE_RTOL * abs(b)
+        return [] if ok else [f"{path}: {a!r} vs the reference's {b!r}"]
+    return [] if a == b else [f"{path}: {a!r} vs the reference's {b!r}"]
+
 
 def run_streams(cfgs: dict, out_root: Path) -> tuple[dict, dict]:
     """(name -> {key: array}, name -> {file: text}): the final state's leaves and the eval rows
@@ -94,7 +159,111 @@ def run_streams(cfgs: dict, out_root: Path) -> tuple[dict, dict]:
     return out, files
 
 
-def main() -> int:
+def check(tmp: Path, exact: bool | None = None) -> list[str]:
+    """Runs the streams from the saved reference's configs and compares them with it: bit for
+    bit on the reference's platform (or when `exact`), within the portable bound elsewhere.
+    Returns the problems, one line each (empty: the streams match)."""
+    import platform_ref
+
+    info = json.loads(REF_JSON.read_text())
+    if exact is None:
+        exact = platform_ref.same_platform(info.get("platform"))
+    return compare_run(run_streams(configs(info["configs"]), tmp), exact)
+
+
+def compare_run(run: tuple[dict, dict], exact: bool) -> list[str]:
+    """`compare` of `run_streams`' output (streams, files) with the saved reference."""
+    streams, files = run
+    info = json.loads(REF_JSON.read_text())
+    got = {f"{name}|{k}": v for name, a in streams.items() for k, v in a.items()}
+    with np.load(REF_NPZ) as saved:
+        bad = compare(dict(saved), got, exact)
+    for name, fs in files.items():
+        for f, text in fs.items():
+            a, b = json.loads(text), json.loads(info["files"][name][f])
+            bad += [f"{name}/{f}{m}" for m in (([] if a == b else [": differs"]) if exact else close_json(a, b))]
+    return bad
+
+
+def spread(tmp: Path) -> dict:
+    """max over float arrays of |run 0 - reference| / max|reference| for the TDIL stream trained
+    as run 0 of a 2-seed program (vmap turns its matmuls into batched ones, which sum in another
+    order: the same math, rounded differently, as on another CPU). Integers must still match."""
+    from tdil_jax import demos, sweep
+    from tdil_jax.checkpoint import Checkpointer
+    from tdil_jax.envs import make_env
+    from tdil_jax.tdil import make_tdil_trainer
+
+    info = json.loads(REF_JSON.read_text())
+    cfg = configs(info["configs"])["tdil+bc"]
+    demo = demos.load(DEMO, cfg.num_demos, obs_size=2, action_size=2)
+    sweep.run_sweep(cfg, tmp / "two", seeds=2, quiet=True, env_and_demo=(make_env(cfg.env), demo))
+    like = jax.eval_shape(make_tdil_trainer(cfg, demo).init, jax.random.PRNGKey(0))
+    ck = Checkpointer(tmp / "two" / "run0" / "checkpoints")
+    state = ck.restore(None, like)
+    ck.close()
+    got = {f"tdil+bc|{k}": v for k, v in flat("state", state).items()}
+    with np.load(REF_NPZ) as saved:
+        want = {k: saved[k] for k in got}
+    rel, exact_ints = 0.0, True
+    for k, w in want.items():
+        g = np.asarray(got[k])
+        if np.issubdtype(w.dtype, np.floating) and w.size:
+            rel = max(rel, float(np.max(np.abs(g.astype(np.float64) - w)) / max(float(np.max(np.abs(w))), 1e-30)))
+        elif not np.array_equal(g, w):
+            exact_ints = False
+    return {"vmapped_run0_vs_single": rel, "integers_equal": exact_ints,
+            "arrays_differing_in_bits": int(sum(not np.array_equal(np.asarray(got[k]), w) for k, w in want.items()))}
+
+
+def _mutate(name: str):
+    """Monkeypatches one deliberate change of the math (for `--mutation`)."""
+    from tdil_jax import sac as sac_lib
+
+    if name == "bc_sign":  # the BC loss's sign flipped: the actor is pushed away from the demo
+        orig = sac_lib.SAC.bc_loss
+        sac_lib.SAC.bc_loss = lambda self, p, o, a, w: (lambda l, m: (-l, m))(*orig(self, p, o, a, w))
+    elif name == "no_expert_critic":  # SPEC step 6 dropped
+        import dataclasses
+
+        global configs
+        base = configs
+        configs = lambda saved=None: {k: dataclasses.replace(c, expert_critic_step=False) if k != "sac" else c
+                                      for k, c in base(saved).items()}
+    else:
+        raise SystemExit(f"unknown mutation {name!r}; known: bc_sign, no_expert_critic")
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--check", action="store_true", help="compare with the saved reference (exact on its "
+                   "platform, portable elsewhere or with TDIL_PORTABLE_REFS=1) instead of rewriting it")
+    p.add_argument("--mutation", default=None, help="with --check: apply one deliberate change of the math "
+                   "first (bc_sign, no_expert_critic); the check must then fail")
+    p.add_argument("--spread", action="store_true", help="measure the rounding spread between two reduction "
+                   "orders of the same math (the portable bound's basis) and print it as JSON")
+    args = p.parse_args(argv)
+    if args.spread:
+        with tempfile.TemporaryDirectory() as tmp:
+            print(json.dumps(spread(Path(tmp)), indent=1))
+        return 0
+    if args.check or args.mutation:
+        if args.mutation:
+            _mutate(args.mutation)
+        import platform_ref
+
+        saved = json.loads(REF_JSON.read_text()).get("platform")
+        exact = platform_ref.same_platform(saved)
+        with tempfile.TemporaryDirectory() as tmp:
+            bad = check(Path(tmp), exact)
+        how = "bit for bit" if exact else f"portable bound ({platform_ref.mismatch(saved)})"
+        print(f"streams vs the reference, {how}: {len(bad)} problems" + "".join(f"\n  {m}" for m in bad[:12]),
+              file=sys.stderr)
+        return 1 if bad else 0
+    import platform_ref
+
     DATA.mkdir(exist_ok=True)
     if not DEMO.exists():
         make_demo(DEMO)
@@ -102,12 +271,13 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         streams, files = run_streams(cfgs, Path(tmp))
     np.savez_compressed(REF_NPZ, **{f"{name}|{k}": v for name, a in streams.items() for k, v in a.items()})
-    REF_JSON.write_text(json.dumps({"configs": {k: c.to_dict() for k, c in cfgs.items()}, "files": files},
-                                   indent=2, sort_keys=True) + "\n")
+    REF_JSON.write_text(json.dumps({"configs": {k: c.to_dict() for k, c in cfgs.items()}, "files": files,
+                                    "platform": platform_ref.fingerprint()}, indent=2, sort_keys=True) + "\n")
     n = sum(len(a) for a in streams.values())
     print(f"wrote {REF_NPZ} ({n} arrays, {REF_NPZ.stat().st_size} bytes) and {REF_JSON}", file=sys.stderr)
     return 0
 
 
 if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).parent))
     sys.exit(main())

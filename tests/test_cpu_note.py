@@ -75,12 +75,14 @@ def test_train_cli_on_a_cpu_runs_the_cpu_preset_and_says_so(tmp_path):
     """From a fresh process, the README's main command on a machine without an accelerator
     runs the --cpu preset: one line says so and names --gpu-preset, then the ETA line prices
     that preset; within two minutes (here: before compile)."""
-    notes, lines, elapsed = _notes_of(["--env", "hopper"], tmp_path, 2)
-    assert len(notes) == 2, "".join(lines)
+    notes, lines, elapsed = _notes_of(["--env", "hopper"], tmp_path, 3)
+    assert len(notes) == 3, "".join(lines)
     assert "runs the --cpu preset" in notes[0] and "--gpu-preset" in notes[0]
-    assert any("(cpu config)" in ln for ln in lines), "".join(lines)
-    assert "CPU run" in notes[1] and "at the --cpu preset would take" in notes[1]
-    assert "python -m tdil_jax.train --env hopper --cpu --steps" in notes[1]
+    # the reward path measured on the spot: bf16 only where this CPU runs it faster
+    assert notes[1].startswith("note: reward path split") and "M pairs/s" in notes[1]
+    assert any("(cpu config)" in ln and "reward path split" in ln for ln in lines), "".join(lines)
+    assert "CPU run" in notes[2] and "at the --cpu preset would take" in notes[2]
+    assert "python -m tdil_jax.train --env hopper --cpu --steps" in notes[2]
     assert elapsed < 120
 
 
@@ -89,3 +91,14 @@ def test_gpu_preset_flag_keeps_the_gpu_sized_preset_on_a_cpu(tmp_path):
     notes, lines, _ = _notes_of(["--env", "hopper", "--gpu-preset"], tmp_path, 1)
     assert len(notes) == 1 and "at these settings would take" in notes[0], "".join(lines)
     assert any("(default config)" in ln and "128 envs" in ln for ln in lines), "".join(lines)
+
+
+def test_faster_reward_path_keeps_bf16_only_where_it_pays(monkeypatch):
+    """split_bf16 only when its measured pair rate beats split's by the margin."""
+    from tdil_jax.config import make_config
+
+    cfg = make_config("hopper", cpu=True)
+    for bf16, want in ((1.0e6, "split"), (1.05e6, "split"), (2.0e6, "split_bf16")):
+        monkeypatch.setattr(cpu_note, "measured_rates", lambda c, o, e, bf16=bf16: {
+            "pairs_per_s": bf16 if c.reward_path == "split_bf16" else 1.0e6, "mlp_flops_per_s": 1.0})
+        assert cpu_note.faster_reward_path(cfg, 11, EXPERT)[0] == want

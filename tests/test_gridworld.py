@@ -145,17 +145,22 @@ def test_train_chunk_has_no_host_callbacks(trained):
 
 
 def test_training_matches_the_saved_reference(trained):
-    """Restructures keep the grid world's training bit for bit: every final-state leaf and
-    metric curve of the fixture's run against the digests saved from the code before them
-    (tests/reference_gridworld.py)."""
+    """Restructures keep the grid world's training: bit for bit (every final-state leaf and
+    metric curve against the digests saved from the code before them) on the platform the
+    reference was made on; elsewhere the portable comparison of tests/reference_gridworld.py
+    (the first iterations tight, the last ones' means loosely), which also holds here."""
+    import platform_ref
+
     trainer, result = trained
     saved = json.loads(ref.REF_JSON.read_text())
     assert ref.as_dict(trainer.agent_cfg) == saved["agent"] and ref.as_dict(trainer.env.cfg) == saved["grid"], \
         "the fixture's configs differ from the reference's: rerun tests/reference_gridworld.py"
-    got = ref.digests(result)
-    assert sorted(got) == sorted(saved["sha256"])
-    differ = [k for k, v in saved["sha256"].items() if got[k] != v]
-    assert not differ, f"{len(differ)} of {len(got)} leaves and curves differ from the reference, e.g. {differ[:5]}"
+    exact = platform_ref.same_platform(saved.get("platform"))
+    bad = ref.check(result, exact)
+    how = "bit for bit" if exact else f"portably ({platform_ref.mismatch(saved.get('platform'))})"
+    assert not bad, f"{len(bad)} differences from the reference, {how}: {bad[:5]}"
+    if exact:
+        assert not ref.check(result, exact=False)
 
 
 # Multi-step expert proximity (docs/MULTISTEP.md) ----------------------------------------

@@ -1,5 +1,6 @@
-"""Restructures keep single-run streams bit for bit: TDIL (tdil+bc) and the SAC expert trainer
-on `point`, against the reference saved from the code before them (tests/reference_streams.py)."""
+"""Restructures keep single-run streams: TDIL (tdil+bc) and the SAC expert trainer on `point`,
+against the reference saved from the code before them (tests/reference_streams.py): bit for
+bit on the reference's platform, within a measured bound on any other."""
 
 import json
 
@@ -10,30 +11,20 @@ from tdil_jax import demos
 import reference_streams as ref
 
 
-def _without_added(files):
-    """The run files as JSON, less the fields added on purpose since the reference was taken
-    (issue 19: `preset` records the named config a run used)."""
-    out = {}
-    for name, fs in files.items():
-        out[name] = {}
-        for f, text in fs.items():
-            d = json.loads(text)
-            if isinstance(d.get("config"), dict):
-                d["config"].pop("preset", None)
-            d.pop("preset", None)
-            out[name][f] = d
-    return out
-
-
 def test_single_run_streams_match_the_reference(tmp_path):
-    saved, info = np.load(ref.REF_NPZ), json.loads(ref.REF_JSON.read_text())
-    streams, files = ref.run_streams(ref.configs(info["configs"]), tmp_path)
-    assert _without_added(files) == _without_added(info["files"])  # config.json and selection.json
-    got = {f"{name}|{k}": v for name, a in streams.items() for k, v in a.items()}
-    assert sorted(got) == sorted(saved.files)
-    differ = [k for k in saved.files if got[k].dtype != saved[k].dtype or got[k].shape != saved[k].shape
-              or not np.array_equal(got[k], saved[k], equal_nan=True)]
-    assert not differ, f"{len(differ)} of {len(saved.files)} arrays differ from the reference, e.g. {differ[:5]}"
+    """Bit for bit on the platform the reference was made on; elsewhere (another CPU, jaxlib or
+    XLA flags) within the portable bound of `reference_streams.compare`, whose docstring says
+    why it still catches a change of the math (tests/test_portable_refs.py runs this path)."""
+    import platform_ref
+
+    info = json.loads(ref.REF_JSON.read_text())
+    run = ref.run_streams(ref.configs(info["configs"]), tmp_path)
+    exact = platform_ref.same_platform(info.get("platform"))
+    how = "bit for bit" if exact else f"within the portable bound ({platform_ref.mismatch(info.get('platform'))})"
+    bad = ref.compare_run(run, exact)
+    assert not bad, f"{len(bad)} differences from the reference, {how}:\n" + "\n".join(bad[:10])
+    if exact:  # the portable comparison holds wherever the bits do (tests/test_portable_refs.py runs it alone)
+        assert not ref.compare_run(run, exact=False)
 
 
 def test_demo_files_match_the_reference(tmp_path):
