@@ -357,7 +357,7 @@ def main():
         rec["bf16_matmul_tflops"] = bf16_matmul_tflops(rec["bf16_matmul_n"], args.reps)
         rec["tdil_fast_default"] = tdil_section(fast, env, demo, args.paths.split(","), args.reps, True)
         save()
-        if args.reference:  # SPEC reference: 1 env, 1 update per env step, batch 256
+        if args.reference:  # the reference setting: 1 env, 1 update per env step, batch 256
             ref = dataclasses.replace(fast, num_envs=1, updates_per_env_step=1.0, batch_size=256 if not args.tiny else 32,
                                       chunk_env_steps=args.chunk_iterations * 5, eval_every=args.chunk_iterations * 5,
                                       warmup_steps=max(fast.warmup_steps, 256 if not args.tiny else 32))

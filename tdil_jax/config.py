@@ -102,7 +102,7 @@ class Config:
     keep_checkpoints: int = _f(3, "how many full-state checkpoints to keep", static=True)
     checkpoint_buffer: bool = _f(True, "include the replay buffer in full-state checkpoints (exact "
                                  "resume); without it a resumed run refills it with a warm-up", static=True)
-    # --- SAC (SPEC §6) -----------------------------------------------------------------
+    # --- SAC (docs/DESIGN.md §6) -----------------------------------------------------------------
     hidden_sizes: tuple[int, ...] = _f((256, 256, 256), "hidden layers of actor and critics", static=True)
     batch_size: int = _f(256, "SAC batch size (agent and expert batches alike)", static=True)
     buffer_size: int = _f(1_000_000, "replay buffer capacity (FIFO)", static=True)
@@ -120,7 +120,7 @@ class Config:
     # --- imitation algorithm ----------------------------------------------------------------
     algo: str = _f("tdil", "tdil (variants below) | bc | gail | pwil (baselines, tdil_jax/baselines/)",
                    static=True)
-    # --- TDIL (SPEC §1-5, §7) ------------------------------------------------------------
+    # --- TDIL (docs/DESIGN.md §1-5, §7) ------------------------------------------------------------
     variant: str = _f("tdil+bc", "tdil+bc (beta=0, BC) | tdil+irl (beta=0.9, no BC) | tdil (no BC)",
                       static=True)
     demo: str = _f("", "demo file (.npz); empty: the demo shipped for `env`", static=True)
@@ -128,8 +128,8 @@ class Config:
     disc_hidden_sizes: tuple[int, ...] = _f((256, 256, 256), "transition/GAIL discriminator layers",
                                             static=True)
     disc_lr: float = _lr(3e-4, "transition discriminator learning rate (Adam)", ("tdil",))
-    disc_tau: float = _hp(1e-4, "target discriminator Polyak rate (SPEC §2)", ("tdil",))
-    alpha_pos: float = _hp(0.99, "alpha: weight of positives; easy negatives get 1 - alpha (SPEC §1)",
+    disc_tau: float = _hp(1e-4, "target discriminator Polyak rate (docs/DESIGN.md §2)", ("tdil",))
+    alpha_pos: float = _hp(0.99, "alpha: weight of positives; easy negatives get 1 - alpha (docs/DESIGN.md §1)",
                            ("tdil",))
     hard_negatives: bool = _f(True, "use reversed pairs (s', s) as hard negatives", static=True)
     beta: float = _hp(-1.0, "R_agg = beta*R_IRL + (1-beta)*R_TDIL; -1 means the variant's default",
@@ -141,7 +141,7 @@ class Config:
                            ("tdil",), value="effective_bc_weight", switch=True)
     actor_filter: float = _hp(10.0, "actor trains on agent states whose reward < filter x expert mean",
                               ("tdil",))
-    expert_critic_step: bool = _f(True, "second critic step on the expert batch (SPEC §7)", static=True)
+    expert_critic_step: bool = _f(True, "second critic step on the expert batch (docs/DESIGN.md §7)", static=True)
     # levers beyond the paper (issue 28; each off by default, so a run is the paper's)
     q_norm: float = _hp(0.0, "c > 0: the actor loss is scaled by c / mean|Q| (detached; TD3+BC's "
                         "lambda) so the BC step is not swamped by Q's scale; 0: off (the paper)", ("tdil",),
@@ -150,7 +150,7 @@ class Config:
                                  "(detached), the paper's relative reward as SAC's reward, so Q is "
                                  "O(1/(1-gamma)); 0: the raw sum (the paper)", ("tdil",), switch=True)
     fixed_alpha: float = _hp(-1.0, "> 0: a fixed entropy temperature (the authors' README gives one "
-                             "per task, hopper log alpha = -4.6); -1: learned (SPEC §6)", ("tdil",),
+                             "per task, hopper log alpha = -4.6); -1: learned (docs/DESIGN.md §6)", ("tdil",),
                              switch=True)
     reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.rewards)", static=True)
     relabel_every: int = _f(
@@ -360,7 +360,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 # Settings affordable on a CPU of a few cores (`--cpu`, issue #22), applied over the env's
-# preset. Each differs from the reference (SPEC §1-7) for throughput only (reasons beside each
+# preset. Each differs from the reference (docs/DESIGN.md §1-7) for throughput only (reasons beside each
 # field; the measured speed and learning curve: bench/results/hopper_cpu/).
 CPU_PRESET: dict[str, Any] = dict(
     total_env_steps=200_000,

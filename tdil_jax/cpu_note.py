@@ -1,6 +1,6 @@
 """What a CPU user is told before the first chunk: how long the configured run would take here.
 
-The estimate is SPEC's cost model, priced on this machine: the FLOPs of one gradient update
+The estimate is the cost model of docs/DESIGN.md, priced on this machine: the FLOPs of one gradient update
 (SAC's critic, expert-critic, actor and BC steps, the D step on 3B pairs, and R_TDIL for
 2 batches x N expert states, or per inserted transition plus the periodic whole-buffer
 relabel when `relabel_every` > 0) divided by rates measured here in about a second: a

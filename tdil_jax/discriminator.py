@@ -1,5 +1,5 @@
-"""How the transition discriminator is trained (paper Eq. 8-10, SPEC §1-2) and the GAIL
-discriminator (SPEC §4). How a discriminator becomes reward is in `rewards.py`.
+"""How the transition discriminator is trained (paper Eq. 8-10, docs/DESIGN.md §1-2) and the GAIL
+discriminator (docs/DESIGN.md §4). How a discriminator becomes reward is in `rewards.py`.
 
 Samples for the transition discriminator D(s_i, s_j) from an agent batch of B transitions:
   positives      (s, s')              weight alpha          (Eq. 9)
@@ -82,5 +82,5 @@ def gail_loss(logit_fn, params, expert_obs, expert_action, agent_obs, agent_acti
 
 
 def target_update(params, target_params, rate):
-    """D_hat <- rate * D + (1 - rate) * D_hat (SPEC §2, rate 1e-4)."""
+    """D_hat <- rate * D + (1 - rate) * D_hat (docs/DESIGN.md §2, rate 1e-4)."""
     return optax.incremental_update(params, target_params, rate)

@@ -11,7 +11,7 @@ Run directory:
   policies/<step>     actor parameters at each evaluation (R runs: stacked, [R, ...])
   best_oracle/, best_blind/, best_last/   the policy (and discriminator) with the best
                       ground-truth return, with the best relative reward (blind selection,
-                      SPEC §8), and of the last evaluation; R runs: one checkpoint with each
+                      docs/DESIGN.md §8), and of the last evaluation; R runs: one checkpoint with each
                       run's own selected model stacked, and `env_steps` [R] saying when each
                       was selected (-1: not yet)
   selection.json      the running best values (R runs: a list, one entry per run), so a

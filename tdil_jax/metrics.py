@@ -7,7 +7,7 @@ from typing import Mapping, Optional
 
 import numpy as np
 
-BLIND_KEY = "eval/relative_reward"  # what blind model selection maximises (SPEC §8)
+BLIND_KEY = "eval/relative_reward"  # what blind model selection maximises (docs/DESIGN.md §8)
 SUCCESS_KEY = "eval/success_rate"   # envs with a success signal (door): fraction of episodes that succeeded
 
 

@@ -1,4 +1,4 @@
-"""How discriminators become reward (paper Eq. 7 and 11, SPEC §3-5, "Cost model").
+"""How discriminators become reward (paper Eq. 7 and 11, docs/DESIGN.md §3-5, "Cost model"; docs/DESIGN.md).
 
 R_TDIL(s') = sum_j D_hat(s', s^e_j) over the expert next states s^e_1..s^e_T: a raw sum of
 probabilities, no mean, log or clipping. R_IRL(s, a) = D_gail(s, a). The aggregate is
@@ -111,7 +111,7 @@ def gail_reward(logit_fn, params, obs, action):
 
 
 def actor_filter_mask(r_agent, r_expert, factor):
-    """1.0 for agent samples whose reward < factor x mean expert reward (SPEC §7), else 0.0."""
+    """1.0 for agent samples whose reward < factor x mean expert reward (docs/DESIGN.md §7), else 0.0."""
     return (r_agent < factor * jnp.mean(r_expert)).astype(jnp.float32)
 
 

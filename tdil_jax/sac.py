@@ -1,4 +1,4 @@
-"""Soft actor-critic (SPEC §6): losses as pure functions of the parameters each one reads
+"""Soft actor-critic (docs/DESIGN.md §6): losses as pure functions of the parameters each one reads
 (as Brax's `make_losses`), update steps that read and write one `SACState` pytree.
 
 Losses (Haarnoja et al., 2018):

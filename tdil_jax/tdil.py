@@ -1,4 +1,4 @@
-"""TDIL: the whole per-step algorithm (SPEC §7) in one pure `train_step`, scanned per chunk.
+"""TDIL: the whole per-step algorithm (docs/DESIGN.md §7) in one pure `train_step`, scanned per chunk.
 
 One iteration: step `num_envs` environments and insert; then G times:
   1. transition-discriminator step on an agent batch, then D_hat <- Polyak(D, 1e-4)
@@ -159,7 +159,7 @@ class TDIL:
         return t.replace(expert_reward=self.tdil_reward(t, t.expert.next_obs, hp)), buf
 
     def score(self, score_params, next_obs):
-        """Sum_j D(s', s^e_j) per row: the blind-selection score of SPEC §8 (multi-step:
+        """Sum_j D(s', s^e_j) per row: the blind-selection score of docs/DESIGN.md §8 (multi-step:
         sum_k w_k sum_j D^(k)(s', s^e_j), the R_tot of D). `score_params` = (D's params,
         expert next states, w_k or None)."""
         params, expert_next, weights = score_params

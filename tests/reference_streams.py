@@ -223,7 +223,7 @@ def _mutate(name: str):
     if name == "bc_sign":  # the BC loss's sign flipped: the actor is pushed away from the demo
         orig = sac_lib.SAC.bc_loss
         sac_lib.SAC.bc_loss = lambda self, p, o, a, w: (lambda l, m: (-l, m))(*orig(self, p, o, a, w))
-    elif name == "no_expert_critic":  # SPEC step 6 dropped
+    elif name == "no_expert_critic":  # docs/DESIGN.md §7 step 6 dropped
         import dataclasses
 
         global configs

@@ -70,7 +70,7 @@ def _cli_config(argv):
 def test_reference_is_the_authors_setting_in_full_on_every_task():
     """--config reference: 1 env, 1 update per env step, batch 256, warm-up 2000, critic tau
     1e-4, done ignored in bootstrapping (bootstrap_terminal), 3M steps, faithful per-batch
-    reward, and SPEC's defaults for the rest; no field left to the env's fast preset."""
+    reward, and the defaults of docs/DESIGN.md for the rest; no field left to the env's fast preset."""
     cfgs = {env: _cli_config(["--env", env, "--config", "reference"])[0] for env in MJX}
     for env, c in cfgs.items():
         assert c.preset == "reference" and c.env == env

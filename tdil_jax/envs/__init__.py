@@ -1,4 +1,4 @@
-"""Environment registry: a name -> a brax `Env` with the reference settings (SPEC "Environments").
+"""Environment registry: a name -> a brax `Env` with the reference settings (DESIGN "Environments").
 
 MuJoCo tasks come from `brax.envs.get_environment(name, backend="mjx")`; hopper and walker2d
 train and evaluate without unhealthy termination, ant and humanoid terminate when unhealthy.

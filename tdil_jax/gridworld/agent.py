@@ -4,9 +4,9 @@ The rewards are R_IRL = D_gail(s, a), R_L2(s') (geometric), R_TDIL(s') = sum_j D
 (Eq. 7) and the multi-step R_tot (appendix A5), with or without BC. `METHODS` and
 `MULTISTEP_METHODS` pick them by weights in `hparams`, so every method is the same compiled
 program and a comparison is one `vmap` over methods x seeds (`train_methods`). `make_trainer`
-builds `init`, `prefill` and `train_chunk` (a `lax.scan` of `train_step`, SPEC §7 order)
+builds `init`, `prefill` and `train_chunk` (a `lax.scan` of `train_step`, docs/DESIGN.md §7 order)
 from the losses of `losses.py` and the library's discriminator losses and rewards. The
-iteration, and the settings that differ from SPEC with the measurements behind them:
+iteration, and the settings that differ from docs/DESIGN.md with the measurements behind them:
 docs/GRIDWORLD.md.
 """
 
@@ -66,7 +66,7 @@ class AgentConfig:
         buffer_size: replay capacity (FIFO).
         gamma: discount.
         tau: critic Polyak rate.
-        disc_tau: D_hat Polyak rate (SPEC: 1e-4; faster here because runs are short).
+        disc_tau: D_hat Polyak rate (docs/DESIGN.md §2: 1e-4; faster here because runs are short).
         alpha_pos: positive-sample weight of the transition discriminator loss (Eq. 8).
         hard_negatives: use the reversed pairs (s', s) as negatives (Eq. 10).
         lr: Adam learning rate of the critic, log alpha and D_gail.
@@ -80,7 +80,7 @@ class AgentConfig:
             policy unchanged; it only keeps Q within reach of Adam's step size.
         init_alpha: initial SAC temperature.
         target_entropy_ratio: H_target as a fraction of log 4.
-        expert_critic_step: a second critic step on the expert batch (SPEC §7 step 6).
+        expert_critic_step: a second critic step on the expert batch (docs/DESIGN.md §7 step 6).
         reward_path: `tdil_reward` path ("faithful" or "split").
         multistep_ks: the k set of the multi-step discriminators D^(k) (strictly increasing,
             starting with 1); empty: none. When set, every run also trains them (one network,

@@ -10,7 +10,7 @@ The dynamics are a pure function of (cell, action) on device arrays built once f
 frozen `GridConfig`, so `reset`/`step` jit and vmap. The expert demonstration (one
 episode) is a BFS shortest path from `expert_start` to the goal, padded with the expert's
 stays in the absorbing goal up to `horizon` steps: the demo is a whole episode of the
-fixed-horizon MDP, as a demo is in the main trainer (SPEC "Environments").
+fixed-horizon MDP, as a demo is in the main trainer (DESIGN "Environments").
 
 `reachability` is the exact one-step reachability matrix, the target of the optimal
 transition discriminator D*(s_i, s_j) = max_a 1[P(s_j | s_i, a) > 0] (paper Eq. 6);
