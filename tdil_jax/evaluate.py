@@ -30,7 +30,6 @@ from tdil_jax.config import VARIANTS
 from tdil_jax.envs import BatchedEnv, make_env
 from tdil_jax.io import write_json
 from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
-from tdil_jax.networks import PairDiscriminator
 from tdil_jax.metrics import protocol_names
 from tdil_jax.rollout import make_config_evaluator, rollout_sim_states
 from tdil_jax.sac import SAC
@@ -57,8 +56,10 @@ def load_selected(run_dir: Path, which: str, cfg, obs_size: int, action_size: in
     sac = SAC(cfg, obs_size, action_size)
     like = {"actor": sac.init(jax.random.PRNGKey(0)).actor_params}
     if algo in VARIANTS:  # TDIL runs keep the discriminator that scored the policy
-        z = jnp.zeros((1, obs_size))
-        like["disc"] = PairDiscriminator(tuple(cfg.disc_hidden_sizes)).init(jax.random.PRNGKey(0), z, z)
+        from tdil_jax.tdil import TDIL
+
+        z = jnp.zeros((1, obs_size))   # the training factory's D: one head per k of a multi-step run
+        like["disc"] = TDIL(cfg, obs_size, action_size).td.init(jax.random.PRNGKey(0), z, z)
     if pos is None:
         return sac, ckpt.restore(step, like), step
     # a sweep keeps every run's selected model stacked, with the step each was selected at

@@ -110,12 +110,15 @@ def test_results_table_and_report_have_a_column_per_protocol(tmp_path):
 def test_cli_run_summary_evaluate_and_refusals(tmp_path, point_demo_path, capsys):
     """A run's summary.json holds each protocol's return of the selected models; evaluate runs
     the run's protocols by default, others with --protocols, none with 'none'; a bad protocol is
-    one line and exit 2."""
+    one line and exit 2. The run is multi-step, so `evaluate --which blind` also shows that
+    evaluate rebuilds its K-head discriminator through the training factory."""
     from tdil_jax import evaluate, train
 
     out = tmp_path / "run"
     head = ["--env", "point", "--demo", str(point_demo_path), "--steps", "328", "--quiet"]
-    assert train.main([*head, "--out", str(out), *tiny_cli(eval_protocols="random_start:3,reset_noise:0.2")]) == 0
+    # a multi-step run (a K-head D): evaluate must rebuild D as training did (issue 31)
+    assert train.main([*head, "--out", str(out), *tiny_cli(eval_protocols="random_start:3,reset_noise:0.2",
+                                                           multistep_ks="1,2")]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert set(s["robust"]) == {"random_start_3", "reset_noise_0.2"}
     rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
@@ -124,6 +127,8 @@ def test_cli_run_summary_evaluate_and_refusals(tmp_path, point_demo_path, capsys
     assert s["robust"]["random_start_3"]["last_normalized"] == pytest.approx(
         last["eval/random_start_3/return"] / s["demo_return"])
     res = tmp_path / "ev.json"
+    assert evaluate.main([str(out), "--episodes", "2", "--which", "blind", "--json", str(res)]) == 0
+    assert np.isfinite(json.loads(res.read_text())["relative_reward"])
     assert evaluate.main([str(out), "--episodes", "2", "--json", str(res)]) == 0
     assert set(json.loads(res.read_text())["protocols"]) == {"random_start_3", "reset_noise_0.2"}
     assert evaluate.main([str(out), "--episodes", "2", "--protocols", "none", "--json", str(res)]) == 0
