@@ -146,7 +146,7 @@ class Config:
     q_norm: float = _hp(0.0, "c > 0: the actor loss is scaled by c / mean|Q| (detached; TD3+BC's "
                         "lambda) so the BC step is not swamped by Q's scale; 0: off (the paper)", ("tdil",),
                         switch=True)
-    relative_reward: float = _hp(0.0, "1: R_TDIL is divided by the expert batch's mean R_TDIL "
+    relative_reward: float = _hp(0.0, "> 0 (e.g. 1): R_TDIL is divided by the expert batch's mean R_TDIL "
                                  "(detached), the paper's relative reward as SAC's reward, so Q is "
                                  "O(1/(1-gamma)); 0: the raw sum (the paper)", ("tdil",), switch=True)
     fixed_alpha: float = _hp(-1.0, "> 0: a fixed entropy temperature (the authors' README gives one "
@@ -271,7 +271,7 @@ def _validate(c: Config) -> None:
     need(1 <= c.num_demos <= 3, "num_demos", "must be 1, 2 or 3")
     need(c.actor_filter > 0, "actor_filter", "must be > 0")
     need(c.q_norm >= 0, "q_norm", "must be >= 0 (0 = off; TD3+BC uses 2.5)")
-    need(c.relative_reward in (0.0, 1.0), "relative_reward", "must be 0 (raw sum) or 1 (relative)")
+    need(c.relative_reward >= 0, "relative_reward", "must be >= 0 (0: the raw sum; > 0: relative)")
     need(c.fixed_alpha == -1.0 or c.fixed_alpha > 0, "fixed_alpha", "must be > 0 (or -1: learned)")
     need(c.reward_path in ("faithful", "split", "split_bf16"), "reward_path",
          "known: faithful, split, split_bf16")
