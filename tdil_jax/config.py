@@ -149,6 +149,9 @@ class Config:
     relative_reward: float = _hp(0.0, "> 0 (e.g. 1): R_TDIL is divided by the expert batch's mean R_TDIL "
                                  "(detached), the paper's relative reward as SAC's reward, so Q is "
                                  "O(1/(1-gamma)); 0: the raw sum (the paper)", ("tdil",), switch=True)
+    bc_in_actor: bool = _f(False, "true: the BC loss is added to the actor loss of step 4 (one Adam step, "
+                           "TD3+BC's form) instead of its own step 7 (the paper and the authors' code)",
+                           static=True)
     fixed_alpha: float = _hp(-1.0, "> 0: a fixed entropy temperature (the authors' README gives one "
                              "per task, hopper log alpha = -4.6); -1: learned (docs/DESIGN.md §6)", ("tdil",),
                              switch=True)

@@ -110,9 +110,11 @@ class SAC:
         loss = 0.5 * jnp.sum(jnp.mean((q - y[:, None]) ** 2, axis=0))
         return loss, {"q": jnp.mean(q), "target_q": jnp.mean(y)}
 
-    def actor_loss(self, actor_params, critic_params, alpha, obs, key, weights, q_norm=None):
+    def actor_loss(self, actor_params, critic_params, alpha, obs, key, weights, q_norm=None, bc=None):
         """L_pi on `obs`, each state weighted by `weights` (None: equally). `q_norm` = c > 0
-        scales it by c / mean|Q| (detached), TD3+BC's lambda; c = 0 or None leaves it as is."""
+        scales it by c / mean|Q| (detached), TD3+BC's lambda; c = 0 or None leaves it as is.
+        `bc` = (expert obs, expert actions, weight) adds weight x the BC loss in the same
+        step (TD3+BC's form) instead of a separate BC step."""
         mean, log_std = self.actor.apply(actor_params, obs)
         a, logp = sample_action(mean, log_std, key)
         q = jnp.min(self.critic.apply(critic_params, obs, a), -1)
@@ -120,7 +122,11 @@ class SAC:
         if q_norm is not None:
             mean_abs_q = jax.lax.stop_gradient(_wmean(jnp.abs(q), weights))
             loss = loss * jnp.where(q_norm > 0, q_norm / jnp.maximum(mean_abs_q, 1e-6), 1.0)
-        return loss, {"logp": _wmean(logp, weights)}
+        aux = {"logp": _wmean(logp, weights)}
+        if bc is not None:
+            l_bc, m_bc = self.bc_loss(actor_params, *bc)
+            loss, aux = loss + l_bc, {**aux, **m_bc}
+        return loss, aux
 
     def alpha_loss(self, log_alpha, logp):
         """L_a from the actor step's mean log-probability."""
@@ -136,20 +142,20 @@ class SAC:
                                            alpha, batch, reward, key, hp["gamma"])
         return sac.replace(critic_params=params, critic_opt_state=opt), {"critic_loss": loss, **aux}
 
-    def actor_alpha_step(self, sac: SACState, obs, key, weights=None, alpha=None, q_norm=None):
+    def actor_alpha_step(self, sac: SACState, obs, key, weights=None, alpha=None, q_norm=None, bc=None):
         """Actor step, then the temperature step on the same states' log-probabilities.
-        `alpha` as in `critic_step` (log alpha is still stepped, unused); `q_norm` as in
-        `actor_loss`."""
+        `alpha` as in `critic_step` (log alpha is still stepped, unused); `q_norm` and `bc` as
+        in `actor_loss`."""
         use_alpha = jnp.exp(sac.log_alpha) if alpha is None else alpha
         params, opt, loss, aux = grad_step(self.actor_loss, sac.actor_params, sac.actor_opt_state,
                                            self.actor_opt, sac.critic_params, use_alpha, obs,
-                                           key, weights, q_norm)
+                                           key, weights, q_norm, bc)
         log_alpha, a_opt, a_loss, _ = grad_step(self.alpha_loss, sac.log_alpha, sac.alpha_opt_state,
                                                 self.alpha_opt, aux["logp"])
         sac = sac.replace(actor_params=params, actor_opt_state=opt, log_alpha=log_alpha,
                           alpha_opt_state=a_opt)
         return sac, {"actor_loss": loss, "alpha": jnp.exp(log_alpha) if alpha is None else alpha,
-                     "entropy": -aux["logp"]}
+                     "entropy": -aux["logp"], **({"bc_mse": aux["bc_mse"]} if bc is not None else {})}
 
     def bc_loss(self, actor_params, obs, action, weight):
         mean, _ = self.actor.apply(actor_params, obs)

@@ -215,15 +215,16 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         alpha = tdil.alpha(sac_state, hp)
         # 4. actor + alpha on filtered agent states
         keep = rewards_lib.actor_filter_mask(r_agent, r_expert, hp["actor_filter"])
+        bc_in_actor = (expert.obs, expert.action, hp["bc_weight"]) if tdil.use_bc and cfg.bc_in_actor else None
         sac_state, m_a = sac.actor_alpha_step(sac_state, agent.obs, k_actor, weights=keep, alpha=alpha,
-                                              q_norm=hp["q_norm"] if tdil.use_q_norm else None)
+                                              q_norm=hp["q_norm"] if tdil.use_q_norm else None, bc=bc_in_actor)
         # 5-6. critic on agent batch, then on expert batch
         sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent, alpha=alpha)
         if cfg.expert_critic_step:
             sac_state, m_ce = sac.critic_step(sac_state, expert, k_critic_e, hp, reward=r_expert, alpha=alpha)
             m["expert_critic_loss"] = m_ce["critic_loss"]
-        # 7. BC
-        if tdil.use_bc:
+        # 7. BC (in step 4's loss instead with the bc_in_actor lever)
+        if tdil.use_bc and not cfg.bc_in_actor:
             sac_state, m_bc = sac.bc_step(sac_state, expert.obs, expert.action, hp["bc_weight"])
             m.update(m_bc)
         # 8. critic target
