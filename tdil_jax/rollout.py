@@ -82,7 +82,7 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
     """
     step = jax.vmap(env.step)
 
-    def run(reset_env, n_random, actor_params, key, score_params):
+    def run(reset_env, n_random, actor_params, key, score_params, with_score: bool):
         state = jax.vmap(reset_env.reset)(jax.random.split(key, episodes))
         zeros = jnp.zeros((episodes,))
         has_success = "success" in state.metrics  # static: the env's metrics are a fixed dict
@@ -97,7 +97,7 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
                 action = jnp.where(t < n_random, noise[jnp.minimum(t, n_random - 1)], action)
             nxt = step(state, action)
             ret = ret + alive * nxt.reward
-            if score_params is not None:
+            if with_score:
                 score = score + alive * score_fn(score_params, nxt.obs)
             if has_success:
                 success = jnp.maximum(success, alive * nxt.metrics["success"])
@@ -113,12 +113,12 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
         return out
 
     def evaluate(actor_params, key, score_params=None):
-        out = run(env, random_steps, actor_params, key, score_params if score_fn is not None else None)
+        out = run(env, random_steps, actor_params, key, score_params, score_fn is not None)
         for p in protocols:
             if p.kind == "random_start":
-                res = run(env, int(p.value), actor_params, key, None)
+                res = run(env, int(p.value), actor_params, key, None, False)
             else:
-                res = run(reset_envs[p.name], random_steps, actor_params, key, None)
+                res = run(reset_envs[p.name], random_steps, actor_params, key, None, False)
             out.update({f"{p.name}/{k}": v for k, v in res.items() if k != "score"})
         return out
 

@@ -16,13 +16,15 @@ gridworld_ref_curves.npz, on two scales:
     PREFIX_RTOL x the curve's scale. Sampling discrete actions turns a rounding difference
     into another trajectory only once a probability crosses a sampled uniform, which takes
     many updates; before that the curves agree to float rounding;
-  * the long stream: each curve's mean over the last FINAL iterations within FINAL_RTOL of the
-    reference's (relative to the curve's scale over those iterations), and each method's final
-    greedy steps to the goal within STEPS_TOL.
-A change of the math (a flipped sign, a dropped loss term, a swapped update order) moves the
-first iterations' losses and accuracies by far more than PREFIX_RTOL: `python
-tests/reference_gridworld.py --check --mutation NAME` shows it (the margins are in the note of
-the check's output).
+  * the long stream: each method's greedy steps to the goal at the end within STEPS_TOL.
+Measured (`--spread`, 2026-12-17): the same three methods in a vmapped batch of 4 (the same
+math summed in another order) stay within 1.5e-4 of PREFIX_RTOL's bound over the prefix; two
+different seeds, i.e. a fully chaotic divergence, end with the same greedy steps (gap 0) while
+their other curves' last-200-iteration means differ by up to 2.6 x 25 % of the curve's scale,
+so only the outcome is compared at the end. A change of the math moves the first iterations
+by far more than PREFIX_RTOL: `python tests/reference_gridworld.py --check --mutation
+reward_sign` (the critic regresses on -r) fails with e.g. "critic_loss [l2], first 50
+iterations: max |diff| 0.12 > bound 0.000155", and `--mutation no_entropy` likewise.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ CURVES_NPZ = REF_JSON.with_name("gridworld_ref_curves.npz")
 # the portable comparison (module docstring); bounds from the spread measured between
 # platforms of the development machine (`--spread`: XLA options that change the arithmetic)
 PREFIX, PREFIX_RTOL, ATOL = 50, 1e-3, 1e-6
-FINAL, FINAL_RTOL, STEPS_TOL = 200, 0.25, 4
+FINAL, FINAL_RTOL, STEPS_TOL = 200, 0.25, 4   # FINAL / FINAL_RTOL: only `--spread` reports them
 
 # the `trained` fixture of tests/test_gridworld.py, on the default GridConfig()
 AGENT = dict(methods=("l2", "tdil", "tdil_ms"), seeds=1, multistep_ks=(1, 2))
@@ -102,7 +104,7 @@ def check(result, exact: bool | None = None) -> list[str]:
         if w.shape != g.shape:
             bad.append(f"{k}: shape {g.shape} where the reference has {w.shape}")
             continue
-        if k == "metrics/steps_to_goal":
+        if k == "steps_to_goal":
             for m, x, y in zip(methods, g[:, :, -1].ravel(), w[:, :, -1].ravel()):
                 if abs(x - y) > STEPS_TOL:
                     bad.append(f"{k} [{m}] at the end: {x:.0f} vs the reference's {y:.0f} (tolerance {STEPS_TOL})")
@@ -113,12 +115,6 @@ def check(result, exact: bool | None = None) -> list[str]:
             err = float(np.max(np.abs(a - b)))
             if err > bound:
                 bad.append(f"{k} [{m}], first {PREFIX} iterations: max |diff| {err:.3g} > bound {bound:.3g}")
-            a, b = g[i, ..., -FINAL:], w[i, ..., -FINAL:]
-            scale = float(np.max(np.abs(b)))
-            err = abs(float(np.mean(a)) - float(np.mean(b)))
-            if err > ATOL + FINAL_RTOL * scale:
-                bad.append(f"{k} [{m}], mean of the last {FINAL} iterations: {np.mean(a):.4g} vs the "
-                           f"reference's {np.mean(b):.4g} (bound {ATOL + FINAL_RTOL * scale:.3g})")
     return bad
 
 
@@ -144,7 +140,7 @@ def spread() -> dict:
     worst = {"prefix": 0.0, "final": 0.0, "steps": 0.0}
     for k, w in want.items():
         w, g = w.astype(np.float64), one[k].astype(np.float64)
-        if k == "metrics/steps_to_goal":
+        if k == "steps_to_goal":
             worst["steps"] = max(worst["steps"], float(np.max(np.abs(g[..., -1] - w[..., -1]))) / STEPS_TOL)
             continue
         for i in range(w.shape[0]):
@@ -159,12 +155,12 @@ def spread() -> dict:
     two = curves(train_methods(make_trainer(GridConfig(), AgentConfig(**{**AGENT, "seeds": 2}))))
     seeds_gap = 0.0
     for k, v in two.items():
-        if k == "metrics/steps_to_goal":
+        if k == "steps_to_goal":
             continue
         for i in range(v.shape[0]):
             a, b = v[i, 0, -FINAL:].astype(np.float64), v[i, 1, -FINAL:].astype(np.float64)
             seeds_gap = max(seeds_gap, abs(a.mean() - b.mean()) / (ATOL + FINAL_RTOL * max(np.abs(a).max(), np.abs(b).max())))
-    steps_gap = float(np.max(np.abs(two["metrics/steps_to_goal"][:, 0, -1] - two["metrics/steps_to_goal"][:, 1, -1])))
+    steps_gap = float(np.max(np.abs(two["steps_to_goal"][:, 0, -1] - two["steps_to_goal"][:, 1, -1])))
     return {"worst_fraction_of_bound": worst, "curves_differing_in_bits":
             int(sum(not np.array_equal(one[k], want[k]) for k in want)), "of": len(want),
             "methods": saved["agent"]["methods"],
