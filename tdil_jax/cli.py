@@ -51,8 +51,8 @@ def time_limit(args) -> float | None:
 
 def wants_cpu_preset(args) -> bool:
     """Whether a run applies CPU_PRESET: --cpu, or by default on a machine without an accelerator
-    for the MuJoCo tasks when no --config names a setting (then one line says so); --gpu-preset
-    keeps the GPU-sized preset."""
+    for the MuJoCo tasks when no --config names a setting (`print_cpu_preset_note` says so);
+    --gpu-preset keeps the GPU-sized preset."""
     if getattr(args, "cpu", False):
         if getattr(args, "gpu_preset", False):
             raise UsageError("--cpu and --gpu-preset contradict each other: pass one of them")
@@ -64,11 +64,15 @@ def wants_cpu_preset(args) -> bool:
     from tdil_jax.cpu_note import is_mjx_task
 
     env = args.env or args.default_env
-    if jax.default_backend() != "cpu" or not is_mjx_task(env):
-        return False
-    print(f"note: no GPU here, so {env} runs the --cpu preset (tdil_jax.config.CPU_PRESET, sized for a few "
-          f"CPU cores); pass --gpu-preset to run the GPU-sized preset anyway", file=sys.stderr, flush=True)
-    return True
+    return jax.default_backend() == "cpu" and is_mjx_task(env)
+
+
+def print_cpu_preset_note(args, cfg) -> None:
+    """The one line that says a run took the CPU preset by default (`wants_cpu_preset`); the
+    commands print it once every check has passed, so a refused run's stderr stays one line."""
+    if cfg.preset.startswith("cpu") and not getattr(args, "cpu", False):
+        print(f"note: no GPU here, so {cfg.env} runs the --cpu preset (tdil_jax.config.CPU_PRESET, sized for a "
+              f"few CPU cores); pass --gpu-preset to run the GPU-sized preset anyway", file=sys.stderr, flush=True)
 
 
 def explicit_overrides(args, extra: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -67,6 +67,8 @@ def _main(args) -> int:
     deadline_s = cli.time_limit(args)
     trainer = make_sac_trainer(cfg)  # builds the env: a missing optional one is refused here
     cli.check_writable(out)
+    if not args.resume:
+        cli.print_cpu_preset_note(args, cfg)
     print(f"expert: SAC on {cfg.env}, {cfg.total_env_steps:,} env steps, {cfg.num_envs} envs, "
           f"{cfg.updates_per_iteration} updates/iteration -> {out}", file=sys.stderr)
     res = loop.run(trainer, out, resume=bool(args.resume), quiet=args.quiet,

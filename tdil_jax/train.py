@@ -152,9 +152,10 @@ def _main(args) -> int:
         cfg = cli.config_from_args(args, extra)
         out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seed{cfg.seed}")
     env_and_demo = demos.load_for(cfg)  # validate the demo before anything is written or compiled
-    if not args.resume:
-        cfg = cpu_reward_path(cfg, env_and_demo, cli.explicit_overrides(args, extra))
     cli.check_writable(out)
+    if not args.resume:
+        cli.print_cpu_preset_note(args, cfg)
+        cfg = cpu_reward_path(cfg, env_and_demo, cli.explicit_overrides(args, extra))
     path = f", reward path {cfg.reward_path}" if cfg.algo == "tdil" else ""
     print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {cfg.total_env_steps:,} env steps, "
           f"{cfg.num_envs} envs{path} -> {out}", file=sys.stderr)
@@ -198,9 +199,10 @@ def _main_sweep(args) -> int:
     if not args.resume:
         out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seeds{seeds}{tag}")
     env_and_demo = demos.load_for(cfg)
-    if not args.resume:
-        cfg = cpu_reward_path(cfg, env_and_demo, cli.explicit_overrides(args, _overrides(args)))
     cli.check_writable(out)
+    if not args.resume:
+        cli.print_cpu_preset_note(args, cfg)
+        cfg = cpu_reward_path(cfg, env_and_demo, cli.explicit_overrides(args, _overrides(args)))
     n_runs = seeds * (1 if parsed is None else len(parsed[1]))
     values = "" if parsed is None else f" x {parsed[0]}=" + ",".join(sweep.format_value(v) for v in parsed[1])
     print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {n_runs} runs ({seeds} seeds{values}) in one "
