@@ -66,3 +66,18 @@ def mismatch(saved: dict | None) -> str:
         return "TDIL_PORTABLE_REFS is set"
     now = fingerprint()
     return "; ".join(f"{k}: {saved.get(k)!r} -> {now[k]!r}" for k in now if saved.get(k) != now[k]) or "none"
+
+
+def reference_parser(doc: str, mutations, spread_help: str):
+    """The command line both reference scripts share: rewrite (no flag), --check, --mutation
+    (one deliberate change of the math, after which the check must fail), --spread."""
+    import argparse
+
+    p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--check", action="store_true", help="compare with the saved reference (bit for bit on its "
+                   "platform, the portable comparison elsewhere or with TDIL_PORTABLE_REFS=1) instead of "
+                   "rewriting it")
+    p.add_argument("--mutation", default=None, choices=tuple(mutations), help="with --check: apply one "
+                   "deliberate change of the math first; the check must then fail")
+    p.add_argument("--spread", action="store_true", help=spread_help)
+    return p

@@ -186,15 +186,11 @@ def _mutate(name: str):
 
 
 def main(argv=None) -> int:
-    import argparse
+    import platform_ref
 
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--check", action="store_true", help="compare with the saved reference (digests on its "
-                   "platform; the portable comparison elsewhere or with TDIL_PORTABLE_REFS=1)")
-    p.add_argument("--mutation", default=None, help="with --check: apply one deliberate change of the math "
-                   "first (reward_sign, no_entropy); the check must then fail")
-    p.add_argument("--spread", action="store_true", help="the portable margins against another reduction "
-                   "order of the same math (seed 0 of a 2-seed run), as JSON")
+    p = platform_ref.reference_parser(__doc__, ("reward_sign", "no_entropy"),
+                                      "the portable margins against another reduction order of the "
+                                      "same math (a batch of 4 methods) and another seed, as JSON")
     args = p.parse_args(argv)
     if args.spread:
         print(json.dumps(spread(), indent=1))
@@ -205,8 +201,6 @@ def main(argv=None) -> int:
         bad = check(_train()[2])
         print(f"{len(bad)} problems" + "".join(f"\n  {m}" for m in bad[:12]), file=sys.stderr)
         return 1 if bad else 0
-    import platform_ref
-
     grid, agent, result = _train()
     d = digests(result)
     REF_JSON.parent.mkdir(exist_ok=True)

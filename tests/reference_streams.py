@@ -235,15 +235,11 @@ def _mutate(name: str):
 
 
 def main(argv=None) -> int:
-    import argparse
+    import platform_ref
 
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--check", action="store_true", help="compare with the saved reference (exact on its "
-                   "platform, portable elsewhere or with TDIL_PORTABLE_REFS=1) instead of rewriting it")
-    p.add_argument("--mutation", default=None, help="with --check: apply one deliberate change of the math "
-                   "first (bc_sign, no_expert_critic); the check must then fail")
-    p.add_argument("--spread", action="store_true", help="measure the rounding spread between two reduction "
-                   "orders of the same math (the portable bound's basis) and print it as JSON")
+    p = platform_ref.reference_parser(__doc__, ("bc_sign", "no_expert_critic"),
+                                      "measure the rounding spread between two reduction orders of the "
+                                      "same math (the portable bound's basis); print it as JSON")
     args = p.parse_args(argv)
     if args.spread:
         with tempfile.TemporaryDirectory() as tmp:
@@ -252,8 +248,6 @@ def main(argv=None) -> int:
     if args.check or args.mutation:
         if args.mutation:
             _mutate(args.mutation)
-        import platform_ref
-
         saved = json.loads(REF_JSON.read_text()).get("platform")
         exact = platform_ref.same_platform(saved)
         with tempfile.TemporaryDirectory() as tmp:
@@ -262,8 +256,6 @@ def main(argv=None) -> int:
         print(f"streams vs the reference, {how}: {len(bad)} problems" + "".join(f"\n  {m}" for m in bad[:12]),
               file=sys.stderr)
         return 1 if bad else 0
-    import platform_ref
-
     DATA.mkdir(exist_ok=True)
     if not DEMO.exists():
         make_demo(DEMO)
