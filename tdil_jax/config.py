@@ -155,6 +155,10 @@ class Config:
     fixed_alpha: float = _hp(-1.0, "> 0: a fixed entropy temperature (the authors' README gives one "
                              "per task, hopper log alpha = -4.6); -1: learned (docs/DESIGN.md §6)", ("tdil",),
                              switch=True)
+    q_start: float = _hp(0.0, "> 0: the Q term enters the actor loss only after this many gradient updates "
+                         "(before, the actor steps on BC and the entropy term alone while D_hat and the "
+                         "critic learn from the BC policy's data: a BC warm start); 0: from the first "
+                         "update (the paper)", ("tdil",), switch=True)
     reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.rewards)", static=True)
     relabel_every: int = _f(
         0, "0: every sampled batch is relabelled from D_hat (the reference). K > 0: amortised: "
@@ -276,6 +280,7 @@ def _validate(c: Config) -> None:
     need(c.q_norm >= 0, "q_norm", "must be >= 0 (0 = off; TD3+BC uses 2.5)")
     need(c.relative_reward >= 0, "relative_reward", "must be >= 0 (0: the raw sum; > 0: relative)")
     need(c.fixed_alpha == -1.0 or c.fixed_alpha > 0, "fixed_alpha", "must be > 0 (or -1: learned)")
+    need(c.q_start >= 0, "q_start", "must be >= 0 gradient updates (0 = off)")
     need(c.reward_path in ("faithful", "split", "split_bf16"), "reward_path",
          "known: faithful, split, split_bf16")
     _validate_multistep(c, need)

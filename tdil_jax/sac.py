@@ -5,10 +5,11 @@ Losses (Haarnoja et al., 2018):
   critic  L_Q  = 1/2 sum_i E[(Q_i(s,a) - y)^2],  y = r + gamma (1 - d) (min_i Qbar_i(s',a') - alpha log pi(a'|s'))
   actor   L_pi = E[alpha log pi(a|s) - min_i Q_i(s,a)],  a ~ pi(.|s)
   alpha   L_a  = E[-log alpha (log pi(a|s) + H_target)],  H_target = -|A|
-Two optional levers a learner may pass (issue 28; left out, the losses are exactly the
-above): a fixed `alpha` instead of exp(log alpha) (the authors' per-task temperature), and
+Optional levers a learner may pass (issue 28; left out, the losses are exactly the
+above): a fixed `alpha` instead of exp(log alpha) (the authors' per-task temperature),
 `q_norm` = c, which scales L_pi by c / mean|Q| (detached; TD3+BC's lambda, Fujimoto & Gu
-2021) so a BC step beside it is not swamped by Q's scale.
+2021) so a BC step beside it is not swamped by Q's scale, and `q_weight`, a 0/1 gate on
+L_pi's Q term (a BC warm start).
 Learning rates sit in the optimiser states (`optax.inject_hyperparams`; each state field is
 declared with the Config field it holds, `hparams.opt_state_of`) and gamma, tau in `hp`, the
 run's `Hparams`, so a sweep may vmap over them without recompiling.
@@ -110,15 +111,17 @@ class SAC:
         loss = 0.5 * jnp.sum(jnp.mean((q - y[:, None]) ** 2, axis=0))
         return loss, {"q": jnp.mean(q), "target_q": jnp.mean(y)}
 
-    def actor_loss(self, actor_params, critic_params, alpha, obs, key, weights, q_norm=None, bc=None):
-        """L_pi on `obs`, each state weighted by `weights` (None: equally). `q_norm` = c > 0
+    def actor_loss(self, actor_params, critic_params, alpha, obs, key, weights, q_norm=None, bc=None,
+                   q_weight=None):
+        """L_pi on `obs`, each state weighted by `weights` (None: equally); `q_weight` (0 or 1,
+        None: 1) multiplies its Q term (the q_start lever's gate). `q_norm` = c > 0
         scales it by c / mean|Q| (detached), TD3+BC's lambda; c = 0 or None leaves it as is.
         `bc` = (expert obs, expert actions, weight) adds weight x the BC loss in the same
         step (TD3+BC's form) instead of a separate BC step."""
         mean, log_std = self.actor.apply(actor_params, obs)
         a, logp = sample_action(mean, log_std, key)
         q = jnp.min(self.critic.apply(critic_params, obs, a), -1)
-        loss = _wmean(alpha * logp - q, weights)
+        loss = _wmean(alpha * logp - (q if q_weight is None else q_weight * q), weights)
         if q_norm is not None:
             mean_abs_q = jax.lax.stop_gradient(_wmean(jnp.abs(q), weights))
             loss = loss * jnp.where(q_norm > 0, q_norm / jnp.maximum(mean_abs_q, 1e-6), 1.0)
@@ -142,14 +145,15 @@ class SAC:
                                            alpha, batch, reward, key, hp["gamma"])
         return sac.replace(critic_params=params, critic_opt_state=opt), {"critic_loss": loss, **aux}
 
-    def actor_alpha_step(self, sac: SACState, obs, key, weights=None, alpha=None, q_norm=None, bc=None):
+    def actor_alpha_step(self, sac: SACState, obs, key, weights=None, alpha=None, q_norm=None, bc=None,
+                         q_weight=None):
         """Actor step, then the temperature step on the same states' log-probabilities.
-        `alpha` as in `critic_step` (log alpha is still stepped, unused); `q_norm` and `bc` as
-        in `actor_loss`."""
+        `alpha` as in `critic_step` (log alpha is still stepped, unused); `q_norm`, `bc` and
+        `q_weight` as in `actor_loss`."""
         use_alpha = jnp.exp(sac.log_alpha) if alpha is None else alpha
         params, opt, loss, aux = grad_step(self.actor_loss, sac.actor_params, sac.actor_opt_state,
                                            self.actor_opt, sac.critic_params, use_alpha, obs,
-                                           key, weights, q_norm, bc)
+                                           key, weights, q_norm, bc, q_weight)
         log_alpha, a_opt, a_loss, _ = grad_step(self.alpha_loss, sac.log_alpha, sac.alpha_opt_state,
                                                 self.alpha_opt, aux["logp"])
         sac = sac.replace(actor_params=params, actor_opt_state=opt, log_alpha=log_alpha,

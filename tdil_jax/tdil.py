@@ -41,6 +41,7 @@ class TDILState:
     gail_opt_state: Any = opt_state_of("gail_lr")   # None when beta = 0 (no GAIL discriminator)
     expert: ExpertData
     expert_reward: Any = None   # [N] stored R_TDIL of the demo's next states (relabel_every > 0)
+    updates: Any = None         # int32 gradient updates done (the q_start lever only)
 
 
 class TDIL:
@@ -60,6 +61,7 @@ class TDIL:
         self.use_q_norm = cfg.q_norm > 0
         self.use_relative = cfg.relative_reward > 0
         self.use_fixed_alpha = cfg.fixed_alpha > 0
+        self.use_q_start = cfg.q_start > 0
         self.obs_size, self.action_size = obs_size, action_size
 
     def logit(self, params, x, y):
@@ -89,7 +91,8 @@ class TDIL:
                          disc_opt_state=self.td_opt.init(td_params), gail_params=gail_params,
                          gail_opt_state=self.gail_opt.init(gail_params) if self.use_gail else None,
                          expert=expert,
-                         expert_reward=jnp.zeros((expert.obs.shape[0],)) if amortised else None)
+                         expert_reward=jnp.zeros((expert.obs.shape[0],)) if amortised else None,
+                         updates=jnp.int32(0) if self.use_q_start else None)
 
     def weights(self, hp):
         """w_k of R_tot (multi-step) from the run's hparams; None for one-step TDIL."""
@@ -213,11 +216,18 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         r_agent = tdil.reward(t, agent, hp, r_tdil=rt_agent)   # with a fresh R_IRL when beta > 0
         r_expert = tdil.reward(t, expert, hp, r_tdil=rt_expert)
         alpha = tdil.alpha(sac_state, hp)
-        # 4. actor + alpha on filtered agent states
+        # 4. actor + alpha on filtered agent states (with the q_start lever: without the Q term
+        # for the first q_start updates)
         keep = rewards_lib.actor_filter_mask(r_agent, r_expert, hp["actor_filter"])
+        q_weight = None
+        if tdil.use_q_start:
+            q_weight = (t.updates >= hp["q_start"]).astype(jnp.float32)
+            t = t.replace(updates=t.updates + 1)
+            m["actor_q_on"] = q_weight
         bc_in_actor = (expert.obs, expert.action, hp["bc_weight"]) if tdil.use_bc and cfg.bc_in_actor else None
         sac_state, m_a = sac.actor_alpha_step(sac_state, agent.obs, k_actor, weights=keep, alpha=alpha,
-                                              q_norm=hp["q_norm"] if tdil.use_q_norm else None, bc=bc_in_actor)
+                                              q_norm=hp["q_norm"] if tdil.use_q_norm else None, bc=bc_in_actor,
+                                              q_weight=q_weight)
         # 5-6. critic on agent batch, then on expert batch
         sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent, alpha=alpha)
         if cfg.expert_critic_step:
