@@ -40,7 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax import buffer as buffer_lib  # noqa: E402
-from tdil_jax.gridworld import agent as A  # noqa: E402
+from tdil_jax import gridworld as A  # noqa: E402
 from tdil_jax.gridworld import analysis  # noqa: E402
 from tdil_jax.gridworld import plots  # noqa: E402
 from tdil_jax.gridworld.env import (GridConfig, GridWorld, distances_to, reachability_within,  # noqa: E402

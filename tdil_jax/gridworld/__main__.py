@@ -27,10 +27,10 @@ def main(argv=None) -> int:
     import jax
     import numpy as np
 
-    from tdil_jax.gridworld import agent as agent_lib
+    from tdil_jax import gridworld
     from tdil_jax.gridworld import analysis
     from tdil_jax.gridworld import plots
-    from tdil_jax.gridworld.env import GridConfig
+    from tdil_jax.gridworld.layout import GridConfig
 
     log = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
     grid_cfg = GridConfig()
@@ -40,17 +40,17 @@ def main(argv=None) -> int:
     if args.iterations is not None:
         kw["iterations"] = args.iterations
     try:
-        cfg = agent_lib.AgentConfig(**kw)
+        cfg = gridworld.AgentConfig(**kw)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    trainer = agent_lib.make_trainer(grid_cfg, cfg)
+    trainer = gridworld.make_trainer(grid_cfg, cfg)
     log(f"training {', '.join(cfg.methods)} x {cfg.seeds} seeds, {cfg.iterations} iterations "
         f"of {cfg.num_envs} env steps ({jax.devices()[0].platform})")
-    result = agent_lib.train_methods(trainer, log=log)
+    result = gridworld.train_methods(trainer, log=log)
     summary = analysis.summarize(trainer, result)
     summary["timing_s"] = {"train_incl_compile": round(result.wall_s, 2)}
 
@@ -62,15 +62,15 @@ def main(argv=None) -> int:
     # Figures ------------------------------------------------------------------------------
     t = time.perf_counter()
     demo = trainer.env.expert_demo()
-    tdil_state = agent_lib.select(result, "tdil", 0) if "tdil" in cfg.methods else None
+    tdil_state = gridworld.select(result, "tdil", 0) if "tdil" in cfg.methods else None
     files = [plots.plot_environment(grid_cfg, demo, out / "environment.png")]
     if tdil_state is not None and "irl" in cfg.methods:
-        maps = {"irl": trainer.reward_maps(agent_lib.select(result, "irl", 0))["irl"],
+        maps = {"irl": trainer.reward_maps(gridworld.select(result, "irl", 0))["irl"],
                 "l2": trainer.l2_map, "tdil": trainer.reward_maps(tdil_state)["tdil"]}
         files.append(plots.plot_reward_maps(grid_cfg, maps, demo, out / "reward_maps.png"))
     policies, trajectories, steps = {}, {}, {}
     for name in cfg.methods:
-        st = agent_lib.select(result, name, 0)
+        st = gridworld.select(result, name, 0)
         probs = trainer.policy_probs(st.sac.actor_params)
         policies[name] = np.asarray(probs)
         cells, n = trainer.env.greedy_rollout(jax.numpy.argmax(probs, axis=-1))

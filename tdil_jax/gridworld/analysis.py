@@ -1,4 +1,4 @@
-"""Measurements of trained grid-world runs against the exact answers of `env` (docs/GRIDWORLD.md).
+"""Measurements of trained grid-world runs against the exact answers of `layout` (docs/GRIDWORLD.md).
 
 Greedy steps and success from the start cells, the learned D's accuracy against exact
 (<= k-step) reachability, the reward contrast between cells one move from the expert path
@@ -13,9 +13,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from tdil_jax import discriminator as disc_lib
-from tdil_jax.gridworld import env as env_lib
-from tdil_jax.gridworld.agent import AgentConfig, GridTrainer, RunResult, multistep_network, select
-from tdil_jax.gridworld.env import NUM_ACTIONS, GridConfig, GridWorld, proximity_sets, reachability
+from tdil_jax.gridworld import layout
+from tdil_jax.gridworld.config import AgentConfig
+from tdil_jax.gridworld.env import GridWorld
+from tdil_jax.gridworld.layout import NUM_ACTIONS, GridConfig, proximity_sets, reachability
+from tdil_jax.gridworld.networks import multistep_network
+from tdil_jax.gridworld.runner import RunResult, select
+from tdil_jax.gridworld.state import GridTrainer
 from tdil_jax.networks import PairDiscriminator
 from tdil_jax.sac import adam, grad_step
 
@@ -49,7 +53,7 @@ def multistep_accuracy(trainer: GridTrainer, ms_params) -> dict[str, dict[str, f
     probs = np.asarray(trainer.ms_probs(ms_params)) > 0.5                     # [K, C, C]
     out = {}
     for pred, k in zip(probs, trainer.agent_cfg.multistep_ks):
-        reach = env_lib.reachability_within(trainer.env.cfg, k)
+        reach = layout.reachability_within(trainer.env.cfg, k)
         ok = pred == reach
         out[f"k={k}"] = {"all_pairs": float(ok.mean()), "reachable_pairs": float(ok[reach].mean()),
                          "unreachable_pairs": float(ok[~reach].mean())}
@@ -138,7 +142,7 @@ def multistep_ablation(grid_cfg: GridConfig, cfg: AgentConfig, steps: int = 1200
     init, logit = multistep_network(cfg)
     opt = adam(cfg.disc_lr)
     all_obs = env.all_obs()
-    exact = jnp.stack([jnp.asarray(env_lib.reachability_within(grid_cfg, k)) for k in ks])   # [K, C, C]
+    exact = jnp.stack([jnp.asarray(layout.reachability_within(grid_cfg, k)) for k in ks])   # [K, C, C]
 
     def run(key):
         k_init, k_data = jax.random.split(key)
@@ -172,7 +176,7 @@ def summarize(trainer: GridTrainer, result: RunResult) -> dict:
     H = env.cfg.horizon
     curves = result.metrics["steps_to_goal"]                              # [M, S, T]
     out = {"methods": {}, "shortest_path_from_start": int(len(
-        env_lib.shortest_path(env.cfg, env.cfg.eval_start)[1]))}
+        layout.shortest_path(env.cfg, env.cfg.eval_start)[1]))}
     for mi, name in enumerate(result.methods):
         per_seed = []
         for s in range(cfg.seeds):

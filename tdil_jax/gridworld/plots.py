@@ -13,7 +13,7 @@ from matplotlib import colors
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from tdil_jax.gridworld.env import MOVES, GridConfig, reachability
+from tdil_jax.gridworld.layout import MOVES, GridConfig, reachability
 
 LABELS = {"bc": "BC", "irl": "basic IRL (GAIL)", "l2": "L2", "tdil": "TDIL",
           "tdil_bc": "TDIL + BC", "l2_bc": "L2 + BC", "tdil_ms": "multi-step TDIL",
