@@ -40,47 +40,47 @@ class _ProbeBase(Env):
         return self._state(qpos, qvel, self._obs(qpos, qvel), 0.0, 0.0)
 
 
-class ProbeConst(_ProbeBase):
+class _OneStateProbe(_ProbeBase):
+    """A probe with a single state (obs 1): subclasses set `terminates` and `_reward(action)`."""
+
+    terminates: bool
+
+    def _obs(self, qpos, qvel):
+        return jnp.ones((1,), jnp.float32)
+
+    def reset(self, rng: jax.Array) -> State:
+        return self.reset_to(jnp.zeros((1,)), jnp.zeros((0,)))
+
+    def step(self, state: State, action: jax.Array) -> State:
+        qpos, qvel = state.pipeline_state
+        return self._state(qpos, qvel, self._obs(qpos, qvel), self._reward(action), float(self.terminates))
+
+
+class ProbeConst(_OneStateProbe):
     """One step per episode, reward 1, then terminated: Q(s, a) = 1 for every a."""
 
-    def _obs(self, qpos, qvel):
-        return jnp.ones((1,), jnp.float32)
+    terminates = True
 
-    def reset(self, rng: jax.Array) -> State:
-        return self.reset_to(jnp.zeros((1,)), jnp.zeros((0,)))
-
-    def step(self, state: State, action: jax.Array) -> State:
-        qpos, qvel = state.pipeline_state
-        return self._state(qpos, qvel, self._obs(qpos, qvel), 1.0, 1.0)
+    def _reward(self, action):
+        return 1.0
 
 
-class ProbeDiscount(_ProbeBase):
+class ProbeDiscount(_OneStateProbe):
     """Never terminates, reward 1 every step: Q = 1 / (1 - gamma), also across truncations."""
 
-    def _obs(self, qpos, qvel):
-        return jnp.ones((1,), jnp.float32)
+    terminates = False
 
-    def reset(self, rng: jax.Array) -> State:
-        return self.reset_to(jnp.zeros((1,)), jnp.zeros((0,)))
-
-    def step(self, state: State, action: jax.Array) -> State:
-        qpos, qvel = state.pipeline_state
-        return self._state(qpos, qvel, self._obs(qpos, qvel), 1.0, 0.0)
+    def _reward(self, action):
+        return 1.0
 
 
-class ProbeAction(_ProbeBase):
+class ProbeAction(_OneStateProbe):
     """One step per episode, reward 1 - (a - 0.5)^2, then terminated: best action 0.5, Q* = 1."""
 
-    def _obs(self, qpos, qvel):
-        return jnp.ones((1,), jnp.float32)
+    terminates = True
 
-    def reset(self, rng: jax.Array) -> State:
-        return self.reset_to(jnp.zeros((1,)), jnp.zeros((0,)))
-
-    def step(self, state: State, action: jax.Array) -> State:
-        qpos, qvel = state.pipeline_state
-        r = 1.0 - jnp.sum((action - 0.5) ** 2)
-        return self._state(qpos, qvel, self._obs(qpos, qvel), r, 1.0)
+    def _reward(self, action):
+        return 1.0 - jnp.sum((action - 0.5) ** 2)
 
 
 class PointMass(_ProbeBase):
