@@ -2,26 +2,31 @@
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import NamedTuple, Optional, Sequence
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+PAIR_TRUNK = "MLP_0"   # the `PairDiscriminator`'s MLP: Flax's default name, kept for the param trees
 
 
 class MLP(nn.Module):
-    """ReLU MLP with a linear output layer."""
+    """ReLU MLP with a linear output layer; its Dense layers are named `layer_name(i)`."""
 
     hidden_sizes: Sequence[int]
     out_size: int
 
+    @staticmethod
+    def layer_name(i: int) -> str:
+        return f"Dense_{i}"   # Flax's own default name, so param trees (and checkpoints) are unchanged
+
     @nn.compact
     def __call__(self, x):
-        for h in self.hidden_sizes:
-            x = nn.relu(nn.Dense(h)(x))
-        return nn.Dense(self.out_size)(x)
+        for i, h in enumerate(self.hidden_sizes):
+            x = nn.relu(nn.Dense(h, name=self.layer_name(i))(x))
+        return nn.Dense(self.out_size, name=self.layer_name(len(self.hidden_sizes)))(x)
 
 
 class Actor(nn.Module):
@@ -50,12 +55,24 @@ class TwinCritic(nn.Module):
         return jnp.concatenate([q1, q2], axis=-1)
 
 
+class PairLayers(NamedTuple):
+    """A `PairDiscriminator`'s Dense layers, the first one's kernel split by input: the first
+    layer is W [x; y] + b = W_x x + W_y y + b (the reward's split paths, docs/DESIGN.md §3)."""
+
+    w_x: jax.Array       # [d_x, H] the first layer's rows that multiply x
+    w_y: jax.Array       # [d_y, H] ... and y
+    b: jax.Array         # [H] its bias
+    hidden: tuple        # the later hidden layers, {"kernel", "bias"} each
+    out: dict            # the output layer, {"kernel" [H, K], "bias" [K]}
+
+
 class PairDiscriminator(nn.Module):
     """Logit of a discriminator on the concatenation of two inputs: D(x, y) = sigmoid(logit).
 
     The transition discriminator uses (s_i, s_j); the GAIL discriminator uses (s, a).
     With `num_heads` K the output layer has K logits ([..., K]) over one shared trunk: the
-    multi-step discriminators D^(k), one head per k (docs/MULTISTEP.md).
+    multi-step discriminators D^(k), one head per k (docs/MULTISTEP.md). `layers` reads the
+    trunk's layers from a param tree.
     """
 
     hidden_sizes: Sequence[int]
@@ -63,8 +80,17 @@ class PairDiscriminator(nn.Module):
 
     @nn.compact
     def __call__(self, x, y):
-        out = MLP(self.hidden_sizes, self.num_heads or 1)(jnp.concatenate([x, y], axis=-1))
+        out = MLP(self.hidden_sizes, self.num_heads or 1, name=PAIR_TRUNK)(jnp.concatenate([x, y], axis=-1))
         return out if self.num_heads else out[..., 0]
+
+    @staticmethod
+    def layers(params, x_size: int) -> PairLayers:
+        """The Dense layers of a param tree of this module, for an x of `x_size` features."""
+        trunk = params["params"][PAIR_TRUNK]
+        dense = [trunk[MLP.layer_name(i)] for i in range(len(trunk))]
+        w0 = dense[0]["kernel"]
+        return PairLayers(w_x=w0[:x_size], w_y=w0[x_size:], b=dense[0]["bias"], hidden=tuple(dense[1:-1]),
+                          out=dense[-1])
 
 
 def sample_action(mean, log_std, key):

@@ -23,13 +23,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from tdil_jax.networks import PairDiscriminator
+
 REWARD_PATHS = ("faithful", "split", "split_bf16")
-
-
-def _dense_layers(params):
-    """The MLP's Dense layers of a `PairDiscriminator` param tree, in order."""
-    mlp = params["params"]["MLP_0"]
-    return [mlp[f"Dense_{i}"] for i in range(len(mlp))]
 
 
 def pair_probs_faithful(logit_fn, params, x, ys):
@@ -41,17 +37,15 @@ def pair_probs_faithful(logit_fn, params, x, ys):
 
 def _split_hidden(params, x, ys, compute_dtype):
     """The last hidden activations [B, N, H] of every (x_b, y_j) pair via the first-layer
-    split, and the output layer."""
-    layers = _dense_layers(params)
-    d = x.shape[-1]
-    w0, b0 = layers[0]["kernel"], layers[0]["bias"]
-    hx = x @ w0[:d] + b0                # [B, H]
-    hy = ys @ w0[d:]                    # [N, H]
+    split (`PairDiscriminator.layers`), and the output layer."""
+    layers = PairDiscriminator.layers(params, x.shape[-1])
+    hx = x @ layers.w_x + layers.b      # [B, H]
+    hy = ys @ layers.w_y                # [N, H]
     h = jax.nn.relu(hx[:, None, :] + hy[None, :, :]).astype(compute_dtype)   # [B, N, H]
-    for layer in layers[1:-1]:
+    for layer in layers.hidden:
         h = jnp.dot(h, layer["kernel"].astype(compute_dtype), preferred_element_type=jnp.float32)
         h = jax.nn.relu(h + layer["bias"]).astype(compute_dtype)
-    return h, layers[-1]
+    return h, layers.out
 
 
 def pair_probs_split(params, x, ys, compute_dtype=jnp.float32):
