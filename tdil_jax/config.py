@@ -23,6 +23,8 @@ import typing
 from pathlib import Path
 from typing import Any, Mapping
 
+from tdil_jax.rewards import REWARD_PATHS
+
 VARIANTS = ("tdil+bc", "tdil+irl", "tdil")
 ALGOS = ("tdil", "bc", "gail", "pwil")
 # the learners a run's program can be: an algorithm, or plain SAC on the env's reward (experts)
@@ -276,8 +278,8 @@ def _validate(c: Config) -> None:
     need(c.q_norm >= 0, "q_norm", "must be >= 0 (0 = off; TD3+BC uses 2.5)")
     need(c.relative_reward >= 0, "relative_reward", "must be >= 0 (0: the raw sum; > 0: relative)")
     need(c.fixed_alpha == -1.0 or c.fixed_alpha > 0, "fixed_alpha", "must be > 0 (or -1: learned)")
-    need(c.reward_path in ("faithful", "split", "split_bf16"), "reward_path",
-         "known: faithful, split, split_bf16")
+    need(c.reward_path in REWARD_PATHS, "reward_path",
+         "known: " + ", ".join(REWARD_PATHS))
     _validate_multistep(c, need)
     _validate_protocols(c, need)
     for name in ("hidden_sizes", "disc_hidden_sizes"):

@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from tdil_jax.config import default_multistep_weights
+from tdil_jax.rewards import REWARD_PATHS
 
 # name -> reward/loss weights; every method runs the same train_step.
 METHODS: dict[str, dict[str, float]] = {
@@ -60,7 +61,7 @@ class AgentConfig:
         init_alpha: initial SAC temperature.
         target_entropy_ratio: H_target as a fraction of log 4.
         expert_critic_step: a second critic step on the expert batch (docs/DESIGN.md §7 step 6).
-        reward_path: `tdil_reward` path ("faithful" or "split").
+        reward_path: `tdil_reward`'s path, one of `rewards.REWARD_PATHS` (docs/DESIGN.md §3).
         multistep_ks: the k set of the multi-step discriminators D^(k) (strictly increasing,
             starting with 1); empty: none. When set, every run also trains them (one network,
             a head per k, on k-step pairs of its own buffer) for the `tdil_ms` methods.
@@ -115,8 +116,8 @@ class AgentConfig:
             raise ValueError("iterations must be a multiple of chunk_iterations")
         if not 0.0 < self.alpha_pos < 1.0:
             raise ValueError(f"alpha_pos must be in (0, 1), got {self.alpha_pos}")
-        if self.reward_path not in ("faithful", "split"):
-            raise ValueError(f"reward_path must be 'faithful' or 'split', got {self.reward_path!r}")
+        if self.reward_path not in REWARD_PATHS:
+            raise ValueError(f"reward_path must be one of {', '.join(REWARD_PATHS)}, got {self.reward_path!r}")
         if min(self.num_envs, self.batch_size, self.seeds, self.iterations) < 1:
             raise ValueError("num_envs, batch_size, seeds and iterations must be >= 1")
         ks = self.multistep_ks
