@@ -70,12 +70,12 @@ def mean_std(xs) -> dict:
     return {"mean": float(xs.mean()), "std": float(xs.std()), "min": float(xs.min()), "n": int(xs.size)}
 
 
-def reversal_false_negatives(cfg: GridConfig, buf, num_envs: int, n: int = 20000, seed: int = 0) -> dict:
+def reversal_false_negatives(cfg: GridConfig, buf, n: int = 20000, seed: int = 0) -> dict:
     """Of the k-step positives (s_t, s_{t+i}) drawn from a buffer, the share whose reversal
     (s_{t+i}, s_t) is <= k-reachable: a hard negative that is really a positive."""
     out = {}
     for k in KS:
-        p = jax.device_get(buffer_lib.sample_k_step(buf, jax.random.PRNGKey(seed + k), n, k, num_envs))
+        p = jax.device_get(buffer_lib.sample_k_step(buf, jax.random.PRNGKey(seed + k), n, k))
         s, e = p.obs[:, 0].astype(int), p.next_obs[:, 0].astype(int)
         reach = reachability_within(cfg, k)
         moved = s != e
@@ -145,7 +145,7 @@ def main():
         rec["wall_clock_s"] = round(time.time() - t_start, 1)
         (out / "results.json").write_text(json.dumps(rec, indent=1))
 
-    buffers = []   # (name, buffer, num_envs) of trained runs, for the reversal count
+    buffers = []   # (name, buffer) of trained runs, for the reversal count
     if "accuracy" in parts:
         t0 = time.time()
         res_parts = {}
@@ -173,7 +173,7 @@ def main():
                 f = plots.plot_multistep_maps(grid, learned, exact_maps(grid, weights), trainer.env.expert_demo(),
                                               out / "reward_maps_multistep.png")
                 rec["figures"].append(f.name)
-                buffers.append(("uniform starts", result.state.buffer, cfg.num_envs))
+                buffers.append(("uniform starts", result.state.buffer))
         rec["parts"]["accuracy"] = {"uniform_starts": res_parts, "wall_s": round(time.time() - t0, 1),
                                     "params": {"heads": hidden, "separate": hidden}}
         save()
@@ -210,15 +210,15 @@ def main():
                               "wall_s": round(time.time() - t0, 1)}
         print(json.dumps(table, indent=1), flush=True)
         if not cfg.exact_rewards:
-            buffers.append(("far starts", result.state.buffer, cfg.num_envs))
+            buffers.append(("far starts", result.state.buffer))
         save()
 
     if "hard" in parts:
         t0 = time.time()
         counts = {}
-        for name, buf, E in buffers:
+        for name, buf in buffers:
             one = jax.tree_util.tree_map(lambda x: x[0, 0], buf)          # method 0, seed 0
-            counts[name] = reversal_false_negatives(grid, one, E)
+            counts[name] = reversal_false_negatives(grid, one)
         abl = {}
         for hard in (False, True):
             c = dataclasses.replace(base, hard_negatives=hard)

@@ -109,7 +109,7 @@ def restore_state(trainer, ckpt, step=None, runs: Optional[Runs] = None):
         # refill an empty buffer with a warm-up from the restored policy (not an exact resume)
         env_steps = state.env_steps
         empty = buffer_lib.init(cfg.buffer_size, abstract.buffer.data.obs.shape[-1],
-                                abstract.buffer.data.action.shape[-1])
+                                abstract.buffer.data.action.shape[-1], cfg.num_envs)
         if runs is not None:
             empty = jax.tree_util.tree_map(lambda x: jnp.stack([x] * len(ckpt)), empty)
         state = prefill(state.replace(buffer=empty)).replace(env_steps=env_steps)

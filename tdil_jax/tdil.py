@@ -117,7 +117,7 @@ class TDIL:
     def k_step_pairs(self, buf, key, batch_size: int):
         """Positives (s_t, s_{t+i}), i <= k, for every head k > 1 (`buffer.sample_k_step`)."""
         keys = jax.random.split(key, len(self.k_steps))
-        return [tuple(buffer_lib.sample_k_step(buf, kk, batch_size, k, self.cfg.num_envs)[:2])
+        return [tuple(buffer_lib.sample_k_step(buf, kk, batch_size, k)[:2])
                 for kk, k in zip(keys, self.k_steps)]
 
     def disc_step(self, t: TDILState, agent: Transition, hp, k_step_pairs=()):

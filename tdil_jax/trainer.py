@@ -70,7 +70,7 @@ def init_base(cfg, benv: BatchedEnv, sac: SAC, key, hparams: Hparams, extra=None
     k_sac, k_env, k_train = jax.random.split(key, 3)
     return TrainState(
         sac=sac.init(k_sac),
-        buffer=buffer_lib.init(cfg.buffer_size, benv.obs_size, benv.action_size),
+        buffer=buffer_lib.init(cfg.buffer_size, benv.obs_size, benv.action_size, cfg.num_envs),
         env_state=benv.reset(k_env), key=k_train, env_steps=jnp.int32(0), grad_steps=jnp.int32(0),
         hparams=hparams, extra=extra)
 

@@ -13,7 +13,7 @@ def batch(start, n):
 
 
 def test_insert_wraps_around_fifo():
-    b = buffer.init(5, 1, 1)
+    b = buffer.init(5, 1, 1, 1)
     b = buffer.insert(b, batch(0, 3))
     assert int(b.size) == 3 and int(b.insert_pos) == 3
     b = buffer.insert(b, batch(3, 4))  # writes 3,4 then wraps: 5 -> slot 0, 6 -> slot 1
@@ -24,7 +24,7 @@ def test_insert_wraps_around_fifo():
 
 
 def test_sample_only_from_filled_part():
-    b = buffer.insert(buffer.init(100, 1, 1), batch(10, 7))
+    b = buffer.insert(buffer.init(100, 1, 1, 7), batch(10, 7))
     s = jax.jit(buffer.sample, static_argnums=2)(b, jax.random.PRNGKey(0), 4000)
     vals = set(np.asarray(s.reward).tolist())
     assert vals == set(range(10, 17))  # every filled slot is hit, no empty slot ever

@@ -221,8 +221,8 @@ def test_multistep_grid_run_logs_maps_and_exact_pairs(trained):
     # every k-step positive drawn from the agent's own buffer (across its auto-resets to
     # random cells) is exactly <= k-reachable
     for k in (2, 4):
-        p = jax.device_get(jax.jit(buffer_lib.sample_k_step, static_argnums=(2, 3, 4))(
-            st.buffer, jax.random.PRNGKey(k), 4000, k, trainer.agent_cfg.num_envs))
+        p = jax.device_get(jax.jit(buffer_lib.sample_k_step, static_argnums=(2, 3))(
+            st.buffer, jax.random.PRNGKey(k), 4000, k))
         s, e = p.obs[:, 0].astype(int), p.next_obs[:, 0].astype(int)
         assert reachability_within(trainer.env.cfg, k)[s, e].all() and p.steps.max() == k
     with pytest.raises(ValueError, match="need multistep_ks"):

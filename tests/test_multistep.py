@@ -19,7 +19,7 @@ from tdil_jax.types import Transition
 from conftest import tiny_cli, tiny_tdil
 from test_tdil import callback_primitives
 
-sample_k = jax.jit(buffer.sample_k_step, static_argnums=(2, 3, 4))
+sample_k = jax.jit(buffer.sample_k_step, static_argnums=(2, 3))
 insert = jax.jit(buffer.insert)
 
 
@@ -47,10 +47,10 @@ def synthetic_stream(num_envs, iterations, seed=0, p_end=0.2):
 @pytest.mark.parametrize("capacity,iterations", [(400, 30), (203, 150)])  # not full; wrapped, 203 % 3 != 0
 def test_k_step_pairs_stay_in_one_episode_of_one_env(capacity, iterations):
     E, k = 3, 4
-    buf = buffer.init(capacity, 4, 1)
+    buf = buffer.init(capacity, 4, 1, E)
     for b in synthetic_stream(E, iterations):
         buf = insert(buf, b)
-    p = jax.device_get(sample_k(buf, jax.random.PRNGKey(1), 20000, k, E))
+    p = jax.device_get(sample_k(buf, jax.random.PRNGKey(1), 20000, k))
     s, e, i = p.obs, p.next_obs, p.steps
     assert np.all(s[:, 0] == e[:, 0])                      # one environment
     assert np.all(s[:, 1] == e[:, 1])                      # one episode
@@ -64,7 +64,7 @@ def test_k_step_pairs_stay_in_one_episode_of_one_env(capacity, iterations):
     longest = np.minimum(e[:, 2], 1 + (e[:, 3] - oldest) // E)
     assert np.all(i <= np.minimum(longest, k)) and np.any(i < k)
     # the end row is the one `sample` draws from the same key: k = 1 is the one-step batch
-    one = jax.device_get(sample_k(buf, jax.random.PRNGKey(1), 20000, 1, E))
+    one = jax.device_get(sample_k(buf, jax.random.PRNGKey(1), 20000, 1))
     plain = buffer.sample(buf, jax.random.split(jax.random.PRNGKey(1))[0], 20000)
     np.testing.assert_array_equal(one.next_obs, plain.next_obs)
     np.testing.assert_array_equal(one.obs, plain.obs)
@@ -84,11 +84,11 @@ def test_k_step_chains_are_contiguous_across_auto_resets():
         def body(carry, k_):
             es, b, _ = step(None, *carry, None, None, k_)[:3]
             return (es, b), None
-        (_, b), _ = jax.lax.scan(body, (benv.reset(key), buffer.init(cap, 2, 2)), jax.random.split(key, 60))
+        (_, b), _ = jax.lax.scan(body, (benv.reset(key), buffer.init(cap, 2, 2, E)), jax.random.split(key, 60))
         return b
 
     buf = fill(jax.random.PRNGKey(0))
-    p = jax.device_get(sample_k(buf, jax.random.PRNGKey(2), 4000, k, E))
+    p = jax.device_get(sample_k(buf, jax.random.PRNGKey(2), 4000, k))
     d = jax.device_get(buf.data)
     done = d.terminated | d.truncated
     assert done.sum() > 20 and set(np.unique(p.steps)) == set(range(1, k + 1))

@@ -83,7 +83,7 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
                          gail_opt_state=opt.init(gail_params), ms_params=ms_params,
                          ms_target_params=ms_params, ms_opt_state=td_opt.init(ms_params) if ms_ks else None)
         return GridTrainState(sac=sac, disc=disc,
-                              buffer=buffer_lib.init(cfg.buffer_size, 1, 1),
+                              buffer=buffer_lib.init(cfg.buffer_size, 1, 1, E),
                               env_state=env.reset(k_env, (E,)), key=k_train, step=jnp.int32(0),
                               hparams=hparams)
 
@@ -164,7 +164,7 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
         if ms_ks:
             pairs = [(tb.obs, tb.next_obs)]
             for kk, k in zip(jax.random.split(k_ms, len(ms_ks) - 1), ms_ks[1:]):
-                pb = buffer_lib.sample_k_step(buf, kk, B, k, E)
+                pb = buffer_lib.sample_k_step(buf, kk, B, k)
                 pairs.append((env.observe(pb.obs[:, 0].astype(jnp.int32)),
                               env.observe(pb.next_obs[:, 0].astype(jnp.int32))))
             ms_params, ms_opt_state, _, m_ms = grad_step(
