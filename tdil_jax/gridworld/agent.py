@@ -185,7 +185,18 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
         r_agent = reward(hp, disc, r_map, ab.obs, ab.action, ab.next_obs, r_ms)   # [B]
         r_expert = reward(hp, disc, r_map, e_obs, e_act, e_next, r_ms)            # [B]
 
-        # 5. critic on the agent batch, then on the expert batch
+        # 5. actor (soft policy improvement x sac_weight + BC x bc_weight) on the current
+        #    critic, then alpha (docs/DESIGN.md §7 steps 4 and 7, in one actor step)
+        bi = jax.random.randint(k_actor_batch, (B,), 0, expert.obs.shape[0])
+        a_params, a_opt, _, m_a = grad_step(
+            losses.actor_loss, sac.actor_params, sac.actor_opt_state, actor_opt, sac.critic_params,
+            jnp.exp(sac.log_alpha), ab.obs, expert.obs[bi], expert.action[bi], hp["sac_weight"], hp["bc_weight"])
+        log_alpha, al_opt, _, _ = grad_step(losses.alpha_loss, sac.log_alpha, sac.alpha_opt_state, opt,
+                                            m_a["entropy"])
+        sac = sac.replace(actor_params=a_params, actor_opt_state=a_opt, log_alpha=log_alpha,
+                          alpha_opt_state=al_opt)
+
+        # 6. critic on the agent batch, then on the expert batch, with the new actor and alpha
         alpha = jnp.exp(sac.log_alpha)
         c_params, c_opt, c_loss, m_c = grad_step(
             losses.critic_loss, sac.critic_params, sac.critic_opt_state, opt, sac.target_critic_params,
@@ -196,16 +207,6 @@ def make_trainer(grid_cfg: GridConfig = GridConfig(), cfg: AgentConfig = AgentCo
                 losses.critic_loss, sac.critic_params, sac.critic_opt_state, opt, sac.target_critic_params,
                 sac.actor_params, alpha, e_obs, e_act, r_expert, e_next, hp["gamma"])
             sac = sac.replace(critic_params=c_params, critic_opt_state=c_opt)
-
-        # 6. actor (soft policy improvement x sac_weight + BC x bc_weight), then alpha
-        bi = jax.random.randint(k_actor_batch, (B,), 0, expert.obs.shape[0])
-        a_params, a_opt, _, m_a = grad_step(
-            losses.actor_loss, sac.actor_params, sac.actor_opt_state, actor_opt, sac.critic_params, alpha,
-            ab.obs, expert.obs[bi], expert.action[bi], hp["sac_weight"], hp["bc_weight"])
-        log_alpha, al_opt, _, _ = grad_step(losses.alpha_loss, sac.log_alpha, sac.alpha_opt_state, opt,
-                                            m_a["entropy"])
-        sac = sac.replace(actor_params=a_params, actor_opt_state=a_opt, log_alpha=log_alpha,
-                          alpha_opt_state=al_opt)
 
         # 7. critic target
         sac = sac.replace(target_critic_params=optax.incremental_update(
