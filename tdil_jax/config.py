@@ -23,10 +23,9 @@ import typing
 from pathlib import Path
 from typing import Any, Mapping
 
-from tdil_jax.rewards import REWARD_PATHS
-
 VARIANTS = ("tdil+bc", "tdil+irl", "tdil")
 ALGOS = ("tdil", "bc", "gail", "pwil")
+REWARD_PATHS = ("faithful", "split", "split_bf16")   # how R_TDIL is computed (tdil_jax.rewards, DESIGN.md §3)
 # the learners a run's program can be: an algorithm, or plain SAC on the env's reward (experts)
 LEARNERS = ("sac", *ALGOS)
 _SAC = ("sac", "tdil", "gail", "pwil")   # the learners that train SAC's critic and temperature

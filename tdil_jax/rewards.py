@@ -23,9 +23,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from tdil_jax.config import REWARD_PATHS
 from tdil_jax.networks import PairDiscriminator
-
-REWARD_PATHS = ("faithful", "split", "split_bf16")
 
 
 def pair_probs_faithful(logit_fn, params, x, ys):

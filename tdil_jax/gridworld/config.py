@@ -10,8 +10,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from tdil_jax.config import default_multistep_weights
-from tdil_jax.rewards import REWARD_PATHS
+from tdil_jax.config import REWARD_PATHS, default_multistep_weights
 
 # name -> reward/loss weights; every method runs the same train_step.
 METHODS: dict[str, dict[str, float]] = {
@@ -61,7 +60,7 @@ class AgentConfig:
         init_alpha: initial SAC temperature.
         target_entropy_ratio: H_target as a fraction of log 4.
         expert_critic_step: a second critic step on the expert batch (docs/DESIGN.md §7 step 6).
-        reward_path: `tdil_reward`'s path, one of `rewards.REWARD_PATHS` (docs/DESIGN.md §3).
+        reward_path: `tdil_reward`'s path, one of `tdil_jax.config.REWARD_PATHS` (docs/DESIGN.md §3).
         multistep_ks: the k set of the multi-step discriminators D^(k) (strictly increasing,
             starting with 1); empty: none. When set, every run also trains them (one network,
             a head per k, on k-step pairs of its own buffer) for the `tdil_ms` methods.
