@@ -20,7 +20,8 @@ gridworld_ref_curves.npz, on two scales:
 Measured (`--spread`, 2026-12-17): the same three methods in a vmapped batch of 4 (the same
 math summed in another order) stay within 1.5e-4 of PREFIX_RTOL's bound over the prefix; two
 different seeds, i.e. a fully chaotic divergence, end with the same greedy steps (gap 0) while
-their other curves' last-200-iteration means differ by up to 2.6 x 25 % of the curve's scale,
+their other curves' last-200-iteration means differ by up to 2.3 x 25 % of the curve's scale
+(2.6 x before the update order of issue 31),
 so only the outcome is compared at the end. A change of the math moves the first iterations
 by far more than PREFIX_RTOL: `python tests/reference_gridworld.py --check --mutation
 reward_sign` (the critic regresses on -r) fails with e.g. "critic_loss [l2], first 50
