@@ -25,6 +25,7 @@ from typing import Any, Mapping
 
 VARIANTS = ("tdil+bc", "tdil+irl", "tdil")
 ALGOS = ("tdil", "bc", "gail", "pwil")
+REWARD_PATHS = ("faithful", "split", "split_bf16")   # how R_TDIL is computed (tdil_jax.rewards, DESIGN.md §3)
 # the learners a run's program can be: an algorithm, or plain SAC on the env's reward (experts)
 LEARNERS = ("sac", *ALGOS)
 _SAC = ("sac", "tdil", "gail", "pwil")   # the learners that train SAC's critic and temperature
@@ -281,8 +282,8 @@ def _validate(c: Config) -> None:
     need(c.relative_reward >= 0, "relative_reward", "must be >= 0 (0: the raw sum; > 0: relative)")
     need(c.fixed_alpha == -1.0 or c.fixed_alpha > 0, "fixed_alpha", "must be > 0 (or -1: learned)")
     need(c.q_start >= 0, "q_start", "must be >= 0 gradient updates (0 = off)")
-    need(c.reward_path in ("faithful", "split", "split_bf16"), "reward_path",
-         "known: faithful, split, split_bf16")
+    need(c.reward_path in REWARD_PATHS, "reward_path",
+         "known: " + ", ".join(REWARD_PATHS))
     _validate_multistep(c, need)
     _validate_protocols(c, need)
     for name in ("hidden_sizes", "disc_hidden_sizes"):
