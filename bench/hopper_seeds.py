@@ -4,7 +4,7 @@ Part 1: the reward alone per path, timed per gradient update: faithful / split /
 evaluate 2 batches x N expert states each update; the amortised path (`relabel_every=K`)
 instead pays R_TDIL for the num_envs new transitions per iteration plus a whole-buffer
 relabel every K iterations (timed on a block, scaled to the buffer's fill).
-Part 2: R seeds of tdil+bc batched over a run axis (`sweep.make_batched`), one chunk at a
+Part 2: R seeds of tdil+bc batched over a run axis (`batching.make_batched`), one chunk at a
 time until --budget-s of wall clock (compile included) would be exceeded, an evaluation of
 every seed after every chunk. The JSON is rewritten after every chunk, so a killed command
 still leaves its partial curve. The run's steady chunks give the ms per update of the whole
@@ -35,10 +35,10 @@ from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.expert import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.loop import eval_key  # noqa: E402
+from tdil_jax.runs import eval_key  # noqa: E402
 from tdil_jax.metrics import eval_row  # noqa: E402
 from tdil_jax.networks import PairDiscriminator  # noqa: E402
-from tdil_jax.sweep import make_batched  # noqa: E402
+from tdil_jax.batching import make_batched  # noqa: E402
 from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

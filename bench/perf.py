@@ -41,7 +41,7 @@ from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.envs import BatchedEnv, make_env  # noqa: E402
 from tdil_jax.expert import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.sweep import make_batched, run_keys  # noqa: E402
+from tdil_jax.batching import make_batched, run_keys  # noqa: E402
 from tdil_jax.tdil import TDIL, make_tdil_trainer, sample_expert  # noqa: E402
 from tdil_jax.trainer import make_sac_trainer  # noqa: E402
 

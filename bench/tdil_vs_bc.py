@@ -52,7 +52,7 @@ def copier(pairs, stop: threading.Event):
 
 
 def main(argv=None) -> int:
-    from tdil_jax.sweep import format_table
+    from tdil_jax.results import format_table
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True)

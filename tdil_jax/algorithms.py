@@ -1,20 +1,77 @@
-"""One entry point for every imitation learner: `make_trainer(cfg, demo, env)` by `cfg.algo`."""
+"""The registry of imitation learners: what the generic modules (loop, train, sweep,
+evaluate) need of each one, so that none of them names an algorithm.
+
+Each algorithm's module registers one `Algorithm` when it is imported; `BUILTIN` says which
+module holds each shipped one, so that a config can name it before anything heavy is
+imported. A learner defined elsewhere (a notebook, a test) calls `register` itself."""
 
 from __future__ import annotations
 
-from tdil_jax.trainer import Trainer
+import dataclasses
+import importlib
+from typing import Callable, Optional
+
+# the registry line of each shipped algorithm: its name -> the module that registers it
+BUILTIN = {"tdil": "tdil_jax.tdil", "bc": "tdil_jax.baselines.bc", "gail": "tdil_jax.baselines.gail",
+           "pwil": "tdil_jax.baselines.pwil"}
 
 
-def make_trainer(cfg, demo, env=None) -> Trainer:
-    """The trainer of `cfg.algo` (tdil and its variants, or a baseline) for a loaded demo."""
-    if cfg.algo == "tdil":
-        from tdil_jax.tdil import make_tdil_trainer as make
-    elif cfg.algo == "bc":
-        from tdil_jax.baselines.bc import make_bc_trainer as make
-    elif cfg.algo == "gail":
-        from tdil_jax.baselines.gail import make_gail_trainer as make
-    elif cfg.algo == "pwil":
-        from tdil_jax.baselines.pwil import make_pwil_trainer as make
-    else:  # Config validation makes this unreachable
-        raise ValueError(f"unknown algo {cfg.algo!r}")
-    return make(cfg, demo, env)
+def _nothing(cfg, obs_size: int, action_size: int) -> dict:
+    return {}
+
+
+@dataclasses.dataclass(frozen=True)
+class Algorithm:
+    """One imitation learner, as the rest of the package sees it."""
+    name: str                  # `Config.algo` / --algo
+    make_trainer: Callable     # (cfg, demo, env=None) -> trainer.Trainer (its `selected` says what a
+                               # selected model keeps beside the actor)
+    learner: str               # the coefficient set its program reads (`reads` in config.py's declarations)
+    rebuild: Callable = _nothing   # (cfg, obs_size, action_size) -> the extra selected params, freshly
+                                   # built by the training factory (the shapes to restore them into)
+    scorer: Optional[Callable] = None  # (cfg, obs_size, action_size) -> (score_fn, params_of): blind
+                                       # selection's episode score and its params from (selected params,
+                                       # the demo's next states); None: no blind selection
+    plot_keys: tuple = ("train/return",)   # learning-curve panels after the normalised return
+    progress: tuple = ()       # (label, metric key) pairs shown on the progress bar
+    variants: tuple = ()       # names of its variants (--variant); a run is known by one of them
+    resumable: bool = True     # `train --resume` may continue its runs
+    reward_path: bool = False  # its reward reads `Config.reward_path` (pairs of states through D)
+
+    @property
+    def methods(self) -> tuple:
+        """The names its runs are known by (`Config.method`, `algo` in a run's config.json)."""
+        return self.variants or (self.name,)
+
+
+_REGISTERED: dict[str, Algorithm] = {}
+
+
+def register(algo: Algorithm) -> Algorithm:
+    """Makes `algo` available as `Config.algo == algo.name` (replacing one of that name)."""
+    _REGISTERED[algo.name] = algo
+    return algo
+
+
+def names() -> tuple[str, ...]:
+    """Every algorithm a config may name: the shipped ones, then those registered since."""
+    return (*BUILTIN, *(n for n in _REGISTERED if n not in BUILTIN))
+
+
+def get(name: str) -> Algorithm:
+    """The registered algorithm `name` (its module imported first if it is a shipped one)."""
+    if name not in _REGISTERED and name in BUILTIN:
+        importlib.import_module(BUILTIN[name])
+    if name not in _REGISTERED:
+        raise KeyError(f"unknown algorithm {name!r}; known: {', '.join(names())}")
+    return _REGISTERED[name]
+
+
+def by_method(method: str) -> Optional[Algorithm]:
+    """The algorithm whose runs are known as `method` (a run's recorded `algo`), or None (an expert)."""
+    return next((a for a in map(get, names()) if method in a.methods), None)
+
+
+def make_trainer(cfg, demo, env=None):
+    """The trainer of `cfg.algo` for a loaded demo."""
+    return get(cfg.algo).make_trainer(cfg, demo, env)

@@ -24,9 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax import cli, demos
+from tdil_jax import algorithms, cli, demos
 from tdil_jax.checkpoint import Checkpointer
-from tdil_jax.config import VARIANTS
 from tdil_jax.envs import BatchedEnv, make_env
 from tdil_jax.io import write_json
 from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
@@ -37,16 +36,22 @@ from tdil_jax.sac import SAC
 WHICH = ("last", "oracle", "blind")
 
 
+def run_algorithm(run_dir: Path):
+    """The registered algorithm that made the run in `run_dir` (None: an expert, plain SAC)."""
+    return algorithms.by_method(json.loads((run_dir / "config.json").read_text()).get("algo"))
+
+
 def load_selected(run_dir: Path, which: str, cfg, obs_size: int, action_size: int, run=None):
-    """The params saved for `which` (actor, and the discriminator for TDIL runs) and their step;
-    in a --seeds/--sweep directory, those of run `run` (its id, the `seed` of its metrics rows)."""
+    """(SAC, the params saved for `which`, their step): the actor and what the run's algorithm
+    keeps beside it (`Algorithm.rebuild`, built by the training factory); in a --seeds/--sweep
+    directory, those of run `run` (its id, the `seed` of its metrics rows)."""
     if which not in WHICH:
         raise cli.UsageError(f"--which {which!r}: choose one of {', '.join(WHICH)}")
     saved = json.loads((run_dir / "config.json").read_text())
-    algo, runs = saved.get("algo"), saved.get("runs")
-    if which == "blind" and algo not in VARIANTS:
-        raise cli.UsageError(f"--which blind: the {algo!r} run in {str(run_dir)!r} has no blind selection "
-                             f"(it scores policies with TDIL's discriminator); use --which last or oracle")
+    runs, algo = saved.get("runs"), run_algorithm(run_dir)
+    if which == "blind" and (algo is None or algo.scorer is None):
+        raise cli.UsageError(f"--which blind: the {saved.get('algo')!r} run in {str(run_dir)!r} has no blind selection "
+                             f"(its algorithm has no score for it); use --which last or oracle")
     pos = _run_position(run_dir, runs, run)
     d = run_dir / f"best_{which}"
     ckpt = Checkpointer(d, keep=1)
@@ -54,12 +59,8 @@ def load_selected(run_dir: Path, which: str, cfg, obs_size: int, action_size: in
     if step is None:
         raise cli.UsageError(f"no '{which}' policy under {str(run_dir)!r} (the run has not evaluated yet)")
     sac = SAC(cfg, obs_size, action_size)
-    like = {"actor": sac.init(jax.random.PRNGKey(0)).actor_params}
-    if algo in VARIANTS:  # TDIL runs keep the discriminator that scored the policy
-        from tdil_jax.tdil import TDIL
-
-        z = jnp.zeros((1, obs_size))   # the training factory's D: one head per k of a multi-step run
-        like["disc"] = TDIL(cfg, obs_size, action_size).td.init(jax.random.PRNGKey(0), z, z)
+    like = {"actor": sac.init(jax.random.PRNGKey(0)).actor_params,
+            **({} if algo is None else algo.rebuild(cfg, obs_size, action_size))}
     if pos is None:
         return sac, ckpt.restore(step, like), step
     # a sweep keeps every run's selected model stacked, with the step each was selected at
@@ -147,14 +148,13 @@ def _main(args) -> int:
     b = BatchedEnv(env, 1, cfg.episode_length)
     sac, params, step = load_selected(run, args.which, cfg, b.obs_size, b.action_size, args.run)
     cfg = run_config(cfg, run, args.run)  # a sweep's run: its own seed and swept value
+    algo = run_algorithm(run)
     score_fn, score_params, expert_score = None, None, None
-    if "disc" in params:
-        from tdil_jax.tdil import TDIL
-        _, demo = demos.load_for(cfg)
-        tdil = TDIL(cfg, b.obs_size, b.action_size)
-        score_fn = tdil.score
-        score_params = (params["disc"], jnp.asarray(demo.next_obs), tdil.weights(tdil.hparams()))
-        expert_score = float(tdil.score(score_params, score_params[1]).sum())
+    if algo is not None and algo.scorer is not None:   # the relative reward of blind selection
+        demo_next = jnp.asarray(demos.load_for(cfg)[1].next_obs)
+        score_fn, params_of = algo.scorer(cfg, b.obs_size, b.action_size)
+        score_params = params_of(params, demo_next)
+        expert_score = float(score_fn(score_params, demo_next).sum())
     protocols = _protocols(args.protocols, cfg)
     evaluate = jax.jit(make_config_evaluator(cfg, env, sac.act_deterministic, score_fn=score_fn,
                                              protocols=protocols, episodes=args.episodes))

@@ -15,7 +15,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from tdil_jax import cli, demos, loop
+from tdil_jax import cli, demos, loop, results
 from tdil_jax.checkpoint import Checkpointer
 from tdil_jax.io import write_json
 from tdil_jax.envs import env_kwargs
@@ -73,7 +73,7 @@ def _main(args) -> int:
           f"{cfg.updates_per_iteration} updates/iteration -> {out}", file=sys.stderr)
     res = loop.run(trainer, out, resume=bool(args.resume), quiet=args.quiet,
                    run_info={"algo": "sac-expert", "env_kwargs": env_kwargs(cfg.env)}, deadline_s=deadline_s)
-    sel = loop.summary_returns(res.selection)
+    sel = results.summary_returns(res.selection)
     summary = {"env": cfg.env, "env_steps": int(res.state.env_steps), "wall_clock_s": res.wall_clock_s,
                "final_eval_return": sel["last_return"], "best_eval_return": sel["oracle_return"],
                "best_env_steps": sel["oracle_env_steps"], "device": str(jax.devices()[0].device_kind),
@@ -89,7 +89,7 @@ def _main(args) -> int:
     if args.collect:
         # the demo comes from the best-evaluated policy of the run, not necessarily the last
         params = Checkpointer(out / "best_oracle", keep=1).restore(
-            None, loop.selected_params(res.state))["actor"]
+            None, trainer.selected(res.state))["actor"]
         episodes = collect_demos(trainer, params, args.collect, cfg.seed)
         meta = {"env": cfg.env, "env_kwargs": env_kwargs(cfg.env), "episode_length": cfg.episode_length,
                 "expert_algo": "sac (tdil_jax.expert)", "expert_env_steps": summary["best_env_steps"],

@@ -23,6 +23,7 @@ from typing import Optional
 
 import numpy as np
 
+from tdil_jax import results
 from tdil_jax.logger import read_jsonl
 from tdil_jax.paper import TABLES, Column, Table
 
@@ -92,8 +93,8 @@ def table_spec(name: str, cells: dict) -> Table:
 
 
 def mean_std(xs) -> str:
-    xs = [x for x in xs if x is not None and np.isfinite(x)]
-    return "–" if not xs else f"{np.mean(xs):.3f} ± {np.std(xs):.3f}"
+    """A cell: mean ± std of the finite values, '–' where there are none."""
+    return results.format_mean_std(results.mean_std([x for x in xs if x is not None and np.isfinite(x)]), "–")
 
 
 def _markdown(header: list[str], rows: list[list[str]]) -> str:

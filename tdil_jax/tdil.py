@@ -20,10 +20,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from tdil_jax import algorithms
 from tdil_jax import buffer as buffer_lib
 from tdil_jax import discriminator as disc_lib
 from tdil_jax import hparams as hparams_lib
 from tdil_jax import rewards as rewards_lib
+from tdil_jax.validation import VARIANTS
 from tdil_jax.hparams import Hparams, opt_state_of
 from tdil_jax.networks import PairDiscriminator
 from tdil_jax.rollout import make_config_evaluator
@@ -243,7 +245,28 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         return out
 
     return build_trainer(cfg, env, benv, sac, one_update, "tdil", init_extra=lambda k: tdil.init(k, expert0),
-                         evaluate=evaluate,
+                         evaluate=evaluate, keep=lambda t: {"disc": t.disc_params},
                          on_transition=at_insert if amortised else None,
                          on_iteration=every_iteration if amortised else None)
 
+
+
+def selected_disc(cfg, obs_size: int, action_size: int) -> dict:
+    """A selected model's discriminator, built as training builds it (one head per k of a
+    multi-step run): the shapes `evaluate` restores into."""
+    z = jnp.zeros((1, obs_size))
+    return {"disc": TDIL(cfg, obs_size, action_size).td.init(jax.random.PRNGKey(0), z, z)}
+
+
+def blind_scorer(cfg, obs_size: int, action_size: int):
+    """(score_fn, params_of) of blind selection: the episode score is `TDIL.score`, its params
+    the selected model's D, the demo's next states and the config's head weights."""
+    tdil = TDIL(cfg, obs_size, action_size)
+    return tdil.score, lambda selected, demo_next: (selected["disc"], demo_next, tdil.weights(tdil.hparams()))
+
+
+algorithms.register(algorithms.Algorithm(
+    "tdil", make_tdil_trainer, learner="tdil", rebuild=selected_disc, scorer=blind_scorer,
+    plot_keys=("eval/tdil_return", "eval/relative_reward", ("td/acc_pos", "td/acc_easy", "td/acc_hard")),
+    progress=(("pos", "td/acc_pos"), ("easy", "td/acc_easy"), ("hard", "td/acc_hard")),
+    variants=VARIANTS, reward_path=True))

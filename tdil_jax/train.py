@@ -21,27 +21,21 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from tdil_jax import cli, cpu_note, demos, loop
-from tdil_jax.algorithms import make_trainer
-from tdil_jax.config import VARIANTS
+from tdil_jax import algorithms, cli, cpu_note, demos, loop, results
 from tdil_jax.io import write_json
 from tdil_jax.metrics import robust_panel
 
 
-PLOT_KEYS = {"tdil": ("eval/normalized_return", "eval/tdil_return", "eval/relative_reward",
-                      ("td/acc_pos", "td/acc_easy", "td/acc_hard")),
-             "bc": ("eval/normalized_return", "bc_mse"),
-             "gail": ("eval/normalized_return", "reward/agent", "gail/acc"),
-             "pwil": ("eval/normalized_return", "train/return")}
-RESUMABLE = (*VARIANTS, "bc", "gail", "pwil")
+def resumable() -> tuple[str, ...]:
+    """The recorded `algo` of the runs this command may resume: every resumable algorithm's methods."""
+    return tuple(m for a in map(algorithms.get, algorithms.names()) if a.resumable for m in a.methods)
 
 
 def plot_keys(cfg) -> tuple:
-    """The learning curve's panels for `cfg`: the algorithm's, and the normalised return under
-    each perturbed evaluation protocol beside the nominal one."""
-    keys = PLOT_KEYS.get(cfg.algo, ("eval/normalized_return", "train/return"))
+    """The learning curve's panels for `cfg`: the normalised return (beside it, under each
+    perturbed evaluation protocol), then the algorithm's own."""
     robust = robust_panel(cfg.eval_protocols)
-    return (keys[0], robust, *keys[1:]) if robust else keys
+    return ("eval/normalized_return", *([robust] if robust else []), *algorithms.get(cfg.algo).plot_keys)
 
 
 def cpu_reward_path(cfg, env_and_demo, explicit: dict):
@@ -50,7 +44,7 @@ def cpu_reward_path(cfg, env_and_demo, explicit: dict):
     line chose one; one line says which and why."""
     import dataclasses
 
-    if not cfg.preset.startswith("cpu") or cfg.algo != "tdil" or "reward_path" in explicit:
+    if not cfg.preset.startswith("cpu") or not algorithms.get(cfg.algo).reward_path or "reward_path" in explicit:
         return cfg
     demo = env_and_demo[1]
     path, rates = cpu_note.faster_reward_path(cfg, demo.obs_size, demo.next_obs)
@@ -70,25 +64,20 @@ def print_cpu_note(cfg, env_and_demo, cpu_preset: bool = False) -> None:
 
 
 def run_tdil(cfg, out, *, quiet=False, resume=False, deadline_s=None, env_and_demo=None):
-    """Builds the trainer of `cfg.algo` (TDIL or a baseline), trains, writes the summary.
+    """Builds the trainer of `cfg.algo` (any registered algorithm), trains, writes the summary.
     Returns (RunResult, summary dict)."""
     env, demo = env_and_demo or demos.load_for(cfg)
     demo_return = float(np.mean(demo.episode_return))
-    trainer = make_trainer(cfg, demo, env)
-    res = loop.run(trainer, out, quiet=quiet, resume=resume, demo_return=demo_return,
-                   references={"eval/normalized_return": 1.0},
-                   plot_keys=plot_keys(cfg),
+    res = loop.run(algorithms.make_trainer(cfg, demo, env), out, quiet=quiet, resume=resume, demo_return=demo_return,
+                   references={"eval/normalized_return": 1.0}, plot_keys=plot_keys(cfg),
+                   progress=algorithms.get(cfg.algo).progress,
                    run_info={"algo": cfg.method, "demo_return": demo_return,
                              "demo": cfg.demo or f"shipped:{cfg.env}"},
                    deadline_s=deadline_s)
     summary = {"env": cfg.env, "algo": cfg.algo, "variant": cfg.method, "demo_return": demo_return,
                "env_steps": int(res.state.env_steps), "wall_clock_s": res.wall_clock_s,
-               **loop.summary_returns(res.selection), "device": str(jax.devices()[0].device_kind)}
-    for k in ("last", "oracle", "blind"):
-        v = summary[f"{k}_return"]
-        summary[f"{k}_normalized"] = None if v is None else v / demo_return
-        for r in summary.get("robust", {}).values():   # perturbed protocols (tdil_jax.protocols)
-            r[f"{k}_normalized"] = None if r[f"{k}_return"] is None else r[f"{k}_return"] / demo_return
+               **results.normalize_summary(results.summary_returns(res.selection), demo_return),
+               "device": str(jax.devices()[0].device_kind)}
     summary.update(preset=cfg.preset, config=cfg.to_dict())
     write_json(Path(out) / "summary.json", summary)
     return res, summary
@@ -98,8 +87,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tdil_jax.train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     cli.add_config_args(p)
-    p.add_argument("--algo", default=None, help="tdil (default) | bc | gail | pwil (baselines)")
-    p.add_argument("--variant", default=None, help="TDIL variant: tdil+bc (default) | tdil+irl | tdil")
+    p.add_argument("--algo", default=None, help=" | ".join(algorithms.names()) + " (default: the first)")
+    p.add_argument("--variant", default=None, help="the algorithm's variant (the first is the default): " + "; ".join(
+        f"{a.name}: {' | '.join(a.variants)}" for a in map(algorithms.get, algorithms.names()) if a.variants))
     p.add_argument("--demo", default=None, help="demo .npz (default: the one shipped for --env)")
     p.add_argument("--num-demos", type=int, default=None, help="expert episodes to use (1-3)")
     p.add_argument("--alpha", type=float, default=None, help="positive-sample weight alpha in (0, 1)")
@@ -123,9 +113,11 @@ def main(argv=None) -> int:
 
 
 def _overrides(args) -> dict:
-    """Config overrides named by the TDIL-specific flags."""
-    if args.variant is not None and args.algo not in (None, "tdil"):
-        raise cli.UsageError(f"--variant {args.variant} is a TDIL variant; drop it or drop --algo {args.algo}")
+    """Config overrides named by the algorithm flags (--variant: only with an algorithm that has one)."""
+    if args.variant is not None and args.algo in algorithms.names() and not algorithms.get(args.algo).variants:
+        owner = algorithms.by_method(args.variant)
+        whose = f"is a {owner.name.upper()} variant" if owner else f"names no variant (--algo {args.algo} has none)"
+        raise cli.UsageError(f"--variant {args.variant} {whose}; drop it or drop --algo {args.algo}")
     extra = {"algo": args.algo, "variant": args.variant, "demo": args.demo, "num_demos": args.num_demos,
              "alpha_pos": args.alpha, "beta": args.beta, "reward_path": args.reward_path}
     if args.no_hard_negatives:
@@ -147,7 +139,7 @@ def _main(args) -> int:
         return _main_sweep(args)
     extra = _overrides(args)
     if args.resume:
-        cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=RESUMABLE)
+        cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=resumable())
     else:
         cfg = cli.config_from_args(args, extra)
         out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seed{cfg.seed}")
@@ -156,7 +148,7 @@ def _main(args) -> int:
     if not args.resume:
         cli.print_cpu_preset_note(args, cfg)
         cfg = cpu_reward_path(cfg, env_and_demo, cli.explicit_overrides(args, extra))
-    path = f", reward path {cfg.reward_path}" if cfg.algo == "tdil" else ""
+    path = f", reward path {cfg.reward_path}" if algorithms.get(cfg.algo).reward_path else ""
     print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {cfg.total_env_steps:,} env steps, "
           f"{cfg.num_envs} envs{path} -> {out}", file=sys.stderr)
     print_cpu_note(cfg, env_and_demo, cfg.preset.startswith("cpu"))
@@ -182,19 +174,19 @@ def _is_sweep(run_dir: str) -> bool:
 def _main_sweep(args) -> int:
     """--seeds / --sweep: seeds x values runs in one program (tdil_jax.sweep.run_sweep); with
     --resume, such a program continued from its last checkpoint."""
-    from tdil_jax import sweep
+    from tdil_jax import sweep, sweep_spec
 
     if args.resume:
-        cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=RESUMABLE)
-        seeds, parsed = sweep.saved_sweep(json.loads((out / "config.json").read_text()))
+        cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=resumable())
+        seeds, parsed = sweep_spec.saved_sweep(json.loads((out / "config.json").read_text()))
     else:
         seeds = 1 if args.seeds is None else args.seeds
         if seeds < 1:
             raise cli.UsageError(f"--seeds {seeds}: must be at least 1")
         cfg = cli.config_from_args(args, _overrides(args))
-        parsed = None if args.sweep is None else sweep.parse_sweep(args.sweep)  # refuse before compiling
+        parsed = None if args.sweep is None else sweep_spec.parse_sweep(args.sweep)  # refuse before compiling
     if parsed is not None:
-        cfg = sweep.sweep_config(cfg, *parsed)
+        cfg = sweep_spec.sweep_config(cfg, *parsed)
     tag = "" if parsed is None else f"-{parsed[0]}"
     if not args.resume:
         out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-seeds{seeds}{tag}")
@@ -204,7 +196,7 @@ def _main_sweep(args) -> int:
         cli.print_cpu_preset_note(args, cfg)
         cfg = cpu_reward_path(cfg, env_and_demo, cli.explicit_overrides(args, _overrides(args)))
     n_runs = seeds * (1 if parsed is None else len(parsed[1]))
-    values = "" if parsed is None else f" x {parsed[0]}=" + ",".join(sweep.format_value(v) for v in parsed[1])
+    values = "" if parsed is None else f" x {parsed[0]}=" + ",".join(results.format_value(v) for v in parsed[1])
     print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {n_runs} runs ({seeds} seeds{values}) in one "
           f"program, {cfg.total_env_steps:,} env steps each -> {out}", file=sys.stderr)
     print_cpu_note(cfg, env_and_demo, cfg.preset.startswith("cpu"))

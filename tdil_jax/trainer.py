@@ -44,8 +44,11 @@ class Trainer(NamedTuple):
     train_chunk: Callable    # TrainState -> (TrainState, metrics) (jitted, donated)
     evaluate: Callable       # (TrainState, key) -> dict of [episodes] arrays (jitted)
     # (TrainState, first_iteration) -> (TrainState, metrics), not jitted: the chunk with its
-    # iteration index passed in, so a batched trainer can pass it unbatched (see sweep.make_batched)
+    # iteration index passed in, so a batched trainer can pass it unbatched (see batching.make_batched)
     train_chunk_from: Optional[Callable] = None
+    # TrainState -> dict: what a selected model keeps, the actor ("actor") and whatever the
+    # algorithm scores it with; plain attribute access, so it reads batched states alike
+    selected: Callable = lambda state: {"actor": state.sac.actor_params}
 
 
 def reduce_chunk_metrics(ms: dict, infos) -> dict:
@@ -91,7 +94,7 @@ UpdateFn = Callable[[UpdateCarry, jax.Array], tuple[UpdateCarry, dict]]
 def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, learner: str, *,
                   init_extra: Optional[Callable] = None,
                   on_transition: Optional[Callable] = None, on_iteration: Optional[Callable] = None,
-                  evaluate: Optional[Callable] = None) -> Trainer:
+                  evaluate: Optional[Callable] = None, keep: Optional[Callable] = None) -> Trainer:
     """The jitted functions of an off-policy learner on `benv`.
 
     One iteration (`train_step`): step every env with the stochastic policy (through
@@ -104,7 +107,8 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, learne
     if given runs after the insert and before the updates of every training iteration (TDIL's
     amortised relabelling of the buffer); `iteration` counts training iterations from 0 and
     is unbatched under the sweep's vmap, so a `lax.cond` on it stays a branch there instead
-    of becoming a select that runs both sides for every run."""
+    of becoming a select that runs both sides for every run. `keep(extra) -> dict` names the
+    algorithm's params that a selected model keeps beside the actor (`Trainer.selected`)."""
     G, K = cfg.updates_per_iteration, cfg.iterations_per_chunk
     hparams = hparams_lib.build(cfg, learner)
     env_step = make_env_step(benv, sac.act, on_transition)
@@ -152,7 +156,9 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, learne
     return Trainer(cfg=cfg, sac=sac, env=env, init=jax.jit(init),
                    prefill=jax.jit(prefill, donate_argnums=0),
                    train_chunk=jax.jit(train_chunk, donate_argnums=0), evaluate=jax.jit(evaluate),
-                   train_chunk_from=train_chunk_from)
+                   train_chunk_from=train_chunk_from,
+                   **({} if keep is None else {"selected": lambda state: {"actor": state.sac.actor_params,
+                                                                         **keep(state.extra)}}))
 
 
 def iterations_done(cfg, env_steps):

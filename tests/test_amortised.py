@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tdil_jax import demos
-from tdil_jax.sweep import make_batched
+from tdil_jax.batching import make_batched
 from tdil_jax.tdil import TDIL, make_tdil_trainer
 from tdil_jax.trainer import iterations_done
 

@@ -1,17 +1,16 @@
 """Evaluation as the paper runs it on Adroit, for any env: random-action steps at the start of
 each episode and a success rate where the env reports `state.metrics["success"]`."""
 
-from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax import loop
-from tdil_jax.config import make_config
 from tdil_jax.envs import probe
-from tdil_jax.metrics import SUCCESS_KEY
+from tdil_jax.metrics import SUCCESS_KEY, eval_row
+from tdil_jax.results import summary_returns
 from tdil_jax.rollout import make_evaluator
+from tdil_jax.rundir import update_selection
 
 GOAL = jnp.asarray(probe.PointMass.goal)
 
@@ -66,33 +65,21 @@ def test_without_random_steps_or_success_evaluation_is_unchanged():
         np.testing.assert_allclose(ev["return"][i], ret, rtol=1e-5)
 
 
-class _Saver:
-    def __init__(self):
-        self.saved = []
-
-    def save(self, step, params):
-        self.saved.append(step)
-
-
 def test_success_rate_is_logged_selected_and_summarised():
-    cfg = make_config("point")
-    state = SimpleNamespace(sac=SimpleNamespace(actor_params={}), extra=None)
     evs = [{"return": np.array([1.0, 3.0]), "length": np.array([5.0, 5.0]), "success": np.array([0.0, 1.0])},
            {"return": np.array([4.0, 4.0]), "length": np.array([5.0, 5.0]), "success": np.array([1.0, 1.0])},
            {"return": np.array([2.0, 2.0]), "length": np.array([5.0, 5.0]), "success": np.array([0.0, 0.0])}]
-    selection, best = {}, {k: _Saver() for k in ("oracle", "blind", "last")}
+    selection = {}
     for i, ev in enumerate(evs):
-        trainer = SimpleNamespace(cfg=cfg, evaluate=lambda s, k, ev=ev: ev)
-        row = {"env_steps": 100 * (i + 1), **loop._evaluate(trainer, state, 100 * (i + 1), None)}
-        loop._select(selection, row, state, best)
-    assert row[SUCCESS_KEY] == 0.0
-    s = loop.summary_returns(selection)
+        row = {"env_steps": 100 * (i + 1), **eval_row(ev)}
+        kinds = update_selection(selection, row)
+    assert row[SUCCESS_KEY] == 0.0 and kinds == ["last"]   # no score: never a blind model
+    s = summary_returns(selection)
     assert (s["last_return"], s["last_success_rate"]) == (2.0, 0.0)
     assert (s["oracle_return"], s["oracle_success_rate"], s["oracle_env_steps"]) == (4.0, 1.0, 200)
     assert s["blind_success_rate"] is None
     # an env without success: no success keys anywhere
-    trainer = SimpleNamespace(cfg=cfg, evaluate=lambda s, k: {"return": np.ones(2), "length": np.ones(2)})
-    row = {"env_steps": 1, **loop._evaluate(trainer, state, 1, None)}
+    row = {"env_steps": 1, **eval_row({"return": np.ones(2), "length": np.ones(2)})}
     selection = {}
-    loop._select(selection, row, state, best)
-    assert SUCCESS_KEY not in row and not any("success" in k for k in loop.summary_returns(selection))
+    assert update_selection(selection, row) == ["oracle", "last"]
+    assert SUCCESS_KEY not in row and not any("success" in k for k in summary_returns(selection))

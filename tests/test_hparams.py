@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from jax._src.interpreters import partial_eval as pe
 
-from tdil_jax import config, demos, hparams, sweep
+from tdil_jax import algorithms, config, demos, hparams, sweep_spec
 from tdil_jax.algorithms import make_trainer
-from tdil_jax.config import ALGOS, LEARNERS, Config, ConfigError
+from tdil_jax.config import LEARNERS, Config, ConfigError
 from tdil_jax.trainer import make_sac_trainer
 
 from conftest import tiny_tdil
@@ -32,29 +32,29 @@ def test_every_dynamic_field_is_declared_once():
         if m["sweep"] is None:        # refused, with the reason the sweep prints
             assert m["why"], name
             with pytest.raises(ConfigError, match=re.escape(f"cannot sweep '{name}': {m['why']}")):
-                sweep.check_sweepable(name)
+                sweep_spec.check_sweepable(name)
             continue
-        sweep.check_sweepable(name)
+        sweep_spec.check_sweepable(name)
         assert m["reads"] and set(m["reads"]) <= set(LEARNERS), name
         assert m["value"] is None or hasattr(Config(), m["value"]), name
         assert m["when"] is None or (hasattr(Config(), m["when"][0]) and m["when"][1]), name
     # the sweep's tables are the declarations, not copies of them
-    assert sweep.SWEEPABLE == tuple(n for n in dyn if dyn[n].metadata["sweep"] is not None)
-    assert set(sweep.SWEEPABLE) == set(hparams.of_kind("hparam")) | set(hparams.of_kind("lr"))
-    for algo in ALGOS:
-        assert hparams.sweepable(algo) == tuple(n for n in sweep.SWEEPABLE if algo in dyn[n].metadata["reads"])
+    assert sweep_spec.SWEEPABLE == tuple(n for n in dyn if dyn[n].metadata["sweep"] is not None)
+    assert set(sweep_spec.SWEEPABLE) == set(hparams.of_kind("hparam")) | set(hparams.of_kind("lr"))
+    for algo in algorithms.BUILTIN:
+        assert hparams.sweepable(algo) == tuple(n for n in sweep_spec.SWEEPABLE if algo in dyn[n].metadata["reads"])
     # `reads` and `when` decide per config: BC reads no SAC coefficient; GAIL always has its optimiser
     with pytest.raises(ConfigError, match="--algo bc"):
-        sweep.sweep_config(tiny_tdil(algo="bc"), "gamma", [0.9])
-    assert sweep.sweep_config(tiny_tdil(algo="gail"), "gail_lr", [1e-3, 1e-4]).algo == "gail"
+        sweep_spec.sweep_config(tiny_tdil(algo="bc"), "gamma", [0.9])
+    assert sweep_spec.sweep_config(tiny_tdil(algo="gail"), "gail_lr", [1e-3, 1e-4]).algo == "gail"
     with pytest.raises(ConfigError, match="no GAIL discriminator"):
-        sweep.sweep_config(tiny_tdil(), "gail_lr", [1e-3])
+        sweep_spec.sweep_config(tiny_tdil(), "gail_lr", [1e-3])
     with pytest.raises(TypeError, match="_hp, _lr or _fixed"):   # a new dynamic field must say which
         config._f(1.0, "an undeclared dynamic setting")
     for f in dataclasses.fields(Config):
         if f.metadata["static"]:
             with pytest.raises(ConfigError, match="static"):
-                sweep.check_sweepable(f.name)
+                sweep_spec.check_sweepable(f.name)
 
 
 def _trainer(learner, demo):

@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from tdil_jax import demos, sweep
+from tdil_jax import batching, demos, sweep_spec
 from tdil_jax.config import ConfigError
 from tdil_jax.tdil import make_tdil_trainer
 
@@ -19,10 +19,10 @@ def lever_runs(point_demo_path):
     in run 0, BC inside the actor step in both."""
     demo = demos.load(point_demo_path, 1, obs_size=2, action_size=2)
     cfg = tiny_tdil(bc_in_actor=True, fixed_alpha=0.05, relative_reward=1.0, q_norm=2.5)
-    bt = sweep.make_batched(make_tdil_trainer(cfg, demo), 2)
-    states = bt.prefill(bt.init(sweep.seed_keys([0, 0])))
+    bt = batching.make_batched(make_tdil_trainer(cfg, demo), 2)
+    states = bt.prefill(bt.init(batching.seed_keys([0, 0])))
     for field, values in (("fixed_alpha", [-1.0, 0.05]), ("relative_reward", [0.0, 1.0]), ("q_norm", [0.0, 2.5])):
-        states = sweep.apply_sweep(states, field, values)
+        states = sweep_spec.apply_sweep(states, field, values)
     states, m = bt.train_chunk(states)
     return cfg, jax.device_get(m)
 

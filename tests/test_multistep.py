@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tdil_jax import buffer, demos, sweep
+from tdil_jax import buffer, demos, results, sweep_spec
 from tdil_jax.config import ConfigError, default_multistep_weights
 from tdil_jax.envs import BatchedEnv, make_env
 from tdil_jax.rollout import make_env_step
@@ -209,10 +209,10 @@ def test_weights_sweep_per_run(multi):
     one = jax.eval_shape(tr.init, jax.random.PRNGKey(0))
     states = jax.tree_util.tree_map(lambda x: jnp.zeros((3, *x.shape), x.dtype), one)
     values = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), cfg.effective_multistep_weights]
-    states = sweep.apply_sweep(states, "multistep_weights", values)
-    np.testing.assert_allclose(sweep.swept_values(states, "multistep_weights"), values, rtol=1e-7)
+    states = sweep_spec.apply_sweep(states, "multistep_weights", values)
+    np.testing.assert_allclose(sweep_spec.swept_values(states, "multistep_weights"), values, rtol=1e-7)
     with pytest.raises(ConfigError, match="one weight per k"):
-        sweep.apply_sweep(states, "multistep_weights", [(1.0, 0.0)] * 3)
+        sweep_spec.apply_sweep(states, "multistep_weights", [(1.0, 0.0)] * 3)
 
 
 def test_multistep_is_one_program_with_per_k_logs(multi):
@@ -230,21 +230,21 @@ def test_multistep_is_one_program_with_per_k_logs(multi):
 
 def test_tuple_sweep_values_parse_validate_and_print():
     cfg = tiny_tdil(multistep_ks=(1, 2))
-    field, values = sweep.parse_sweep("multistep_weights=1/0,0.5/0.5")
+    field, values = sweep_spec.parse_sweep("multistep_weights=1/0,0.5/0.5")
     assert field == "multistep_weights" and values == [(1.0, 0.0), (0.5, 0.5)]
-    assert sweep.sweep_config(cfg, field, values) == cfg
+    assert sweep_spec.sweep_config(cfg, field, values) == cfg
     with pytest.raises(ConfigError, match="one weight per k"):
-        sweep.sweep_config(cfg, field, [(1.0, 0.0, 0.0)])
+        sweep_spec.sweep_config(cfg, field, [(1.0, 0.0, 0.0)])
     with pytest.raises(ConfigError, match="needs multistep_ks"):
-        sweep.sweep_config(tiny_tdil(), field, values)
+        sweep_spec.sweep_config(tiny_tdil(), field, values)
     with pytest.raises(ConfigError, match="a/b"):
-        sweep.parse_sweep("multistep_weights=1/x")
-    assert sweep.format_value((1.0, 0.25)) == "1/0.25" and sweep.format_value(0.5) == "0.5"
-    assert sweep._value_columns(field, (1.0, 0.5)) == {"sweep/multistep_weights/0": 1.0,
+        sweep_spec.parse_sweep("multistep_weights=1/x")
+    assert results.format_value((1.0, 0.25)) == "1/0.25" and results.format_value(0.5) == "0.5"
+    assert sweep_spec.value_columns(field, (1.0, 0.5)) == {"sweep/multistep_weights/0": 1.0,
                                                        "sweep/multistep_weights/1": 0.5}
     runs = [{"run": 0, "value": (1.0, 0.0)}, {"run": 1, "value": (0.5, 0.5)}]
     rows = [{"seed": r, "env_steps": 10, "eval/return": -1.0 - r, "eval/relative_reward": 0.5} for r in (0, 1)]
-    text = sweep.format_table(sweep.summarize(rows, runs, -1.0, field), field)
+    text = results.format_table(results.summarize(rows, runs, -1.0, field), field)
     assert "1/0" in text and "0.5/0.5" in text
 
 

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tdil_jax import protocols, report, sweep
+from tdil_jax import protocols, report, results
 from tdil_jax.config import ConfigError, make_config
 from tdil_jax.envs import make_env
 from tdil_jax.metrics import eval_row
@@ -89,10 +89,10 @@ def test_results_table_and_report_have_a_column_per_protocol(tmp_path):
                 for s in (10, 20)]
     runs = [{"run": i, "seed": i, "seed_index": i, "value": None} for i in range(2)]
     ev = rows(0, 100.0) + rows(1, 200.0)
-    table = sweep.summarize(ev, runs, 100.0, None)
+    table = results.summarize(ev, runs, 100.0, None)
     rs = table[0]["robust"]["random_start_20"]["final_normalized"]
     assert rs["mean"] == pytest.approx(np.mean([(120 / 2) / 100, (220 / 2) / 100]))
-    text = sweep.format_table(table, None)
+    text = results.format_table(table, None)
     assert "random_start_20" in text.splitlines()[0] and "reset_noise_0.05" in text.splitlines()[0]
     d = tmp_path / "mine" / "point" / "prog"
     d.mkdir(parents=True)

@@ -195,9 +195,9 @@ def _poison_second_chunk(monkeypatch, what):
     import jax
     import jax.numpy as jnp
 
-    from tdil_jax import train
+    from tdil_jax import algorithms
 
-    real = train.make_trainer
+    real = algorithms.make_trainer
 
     def make(cfg, demo, env=None):
         tr = real(cfg, demo, env)
@@ -216,7 +216,7 @@ def _poison_second_chunk(monkeypatch, what):
             return state, m
         return tr._replace(train_chunk=chunk)
 
-    monkeypatch.setattr(train, "make_trainer", make)
+    monkeypatch.setattr(algorithms, "make_trainer", make)
 
 
 @pytest.mark.parametrize("what,quantity", [("metric", "critic_loss"), ("params", "SAC parameters")])
@@ -225,6 +225,7 @@ def test_nan_guard_keeps_last_good_checkpoint(capsys, monkeypatch, tmp_path, poi
 
     from tdil_jax import loop
     from tdil_jax.checkpoint import Checkpointer
+    from tdil_jax.runs import one_run
     from tdil_jax.envs import make_env
     from tdil_jax.tdil import make_tdil_trainer
 
@@ -243,9 +244,9 @@ def test_nan_guard_keeps_last_good_checkpoint(capsys, monkeypatch, tmp_path, poi
     from tdil_jax import demos
     tr = make_tdil_trainer(cfg, demos.load(point_demo_path, cfg.num_demos, obs_size=2, action_size=2),
                            make_env("point"))
-    state = loop.restore_state(tr, ck)
+    state = one_run(tr).restore([ck])
     assert int(state.env_steps) == 328
-    assert bool(loop._params_finite(state.sac))
+    assert bool(loop.params_finite(state.sac))
     assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree_util.tree_leaves(state.sac.critic_params))
     ck.close()
 

@@ -14,8 +14,9 @@ import jax
 import numpy as np
 import pytest
 
-from tdil_jax import demos, hparams, sweep
+from tdil_jax import batching, demos, hparams, results, sweep, sweep_spec
 from tdil_jax.config import ConfigError, make_config
+from tdil_jax.runs import run_slice
 from tdil_jax.tdil import make_tdil_trainer
 
 from conftest import sigkill_during_a_checkpoint_write, tiny_tdil
@@ -83,8 +84,8 @@ def sharded_proc(point_demo_path, tmp_path_factory):
 def batched(demo, sharded_proc):
     """The compiled batched trainer, its keys, the init states and the states after 2 chunks."""
     tr = make_tdil_trainer(tiny_tdil(**EQ), demo)
-    bt = sweep.make_batched(tr, R)
-    keys = sweep.run_keys(tr.cfg.seed, R)
+    bt = batching.make_batched(tr, R)
+    keys = batching.run_keys(tr.cfg.seed, R)
     s = bt.init(keys)
     init = _host(s)
     s = bt.prefill(s)
@@ -100,13 +101,13 @@ def batched(demo, sharded_proc):
 
 
 def test_run_i_has_the_key_of_seed_root_plus_i():
-    keys = np.asarray(sweep.run_keys(3, 4))
+    keys = np.asarray(batching.run_keys(3, 4))
     for i in range(4):  # the key a single run with --seed 3+i starts from (loop.run: PRNGKey(seed))
         np.testing.assert_array_equal(keys[i], np.asarray(jax.random.PRNGKey(3 + i)))
     assert len({tuple(k) for k in keys}) == 4
     # 2 seeds x 3 values: every value sees seeds 3, 4; process 1 of a launch gets seeds 5, 6
-    assert sweep.run_seeds(3, 2, 3) == [3, 4, 3, 4, 3, 4]
-    assert sweep.run_seeds(3, 2, 1, process=1) == [5, 6]
+    assert batching.run_seeds(3, 2, 3) == [3, 4, 3, 4, 3, 4]
+    assert batching.run_seeds(3, 2, 1, process=1) == [5, 6]
 
 
 def test_every_leaf_has_the_run_axis(batched):
@@ -120,7 +121,7 @@ def test_batched_equals_single_runs(batched):
     single = lambda i: tr.prefill(tr.init(jax.random.PRNGKey(tr.cfg.seed + i)))  # as loop.run starts
     for i in range(R):
         # init and prefill: exactly the single run's with seed cfg.seed + i
-        assert_close_leaves(sweep.run_slice(batched["prefilled"], i), _host(single(i)), rel=0.0)
+        assert_close_leaves(run_slice(batched["prefilled"], i), _host(single(i)), rel=0.0)
     for i in (0, R - 1):   # vmap(train)(keys)[i] vs train(keys[i]), 2 chunks end to end
         s = single(i)
         for c in range(CHUNKS):
@@ -129,7 +130,7 @@ def test_batched_equals_single_runs(batched):
             for k, v in m.items():
                 np.testing.assert_allclose(batched["all_metrics"][c][k][i], v, rtol=1e-4, atol=1e-6,
                                            err_msg=k)
-        assert_close_leaves(sweep.run_slice(batched["final"], i), _host(s))
+        assert_close_leaves(run_slice(batched["final"], i), _host(s))
 
 
 def test_chunk_compiled_once(batched):
@@ -170,13 +171,13 @@ _SHARDED_SCRIPT = textwrap.dedent("""
     sys.path.insert(0, {tests!r}); sys.path.insert(0, {root!r})
     import jax, numpy as np
     assert jax.device_count() == 4, jax.devices()
-    from tdil_jax import demos, hparams, sweep
+    from tdil_jax import batching, demos, hparams, sweep
     from tdil_jax.tdil import make_tdil_trainer
     from conftest import tiny_cli, tiny_tdil
     demo = demos.load({demo!r}, 1, obs_size=2, action_size=2)
     tr = make_tdil_trainer(tiny_tdil(**{eq!r}), demo)
-    bt = sweep.make_batched(tr, {R})
-    s = sweep.shard_runs(bt.init(sweep.run_keys(tr.cfg.seed, {R})))
+    bt = batching.make_batched(tr, {R})
+    s = batching.shard_runs(bt.init(batching.run_keys(tr.cfg.seed, {R})))
     s = bt.prefill(s)
     for _ in range({chunks}):
         s, _ = bt.train_chunk(s)
@@ -202,14 +203,14 @@ def test_sharded_equals_unsharded(batched, sharded_proc):
 def test_shard_runs_needs_divisible_runs(batched):
     devs = [jax.devices()[0]] * 3
     with pytest.raises(ValueError, match="divisible by 3"):
-        sweep.shard_runs(batched["init"], devs)
+        batching.shard_runs(batched["init"], devs)
 
 
 @pytest.mark.parametrize("spec", ["batch_size=32,64", "hidden_sizes=16,32", "hard_negatives=0,1",
                                   "num_demos=1,2"])
 def test_static_sweep_refused(spec):
     with pytest.raises(ConfigError) as e:
-        sweep.parse_sweep(spec)
+        sweep_spec.parse_sweep(spec)
     msg = str(e.value)
     field = spec.split("=")[0]
     assert len(msg.splitlines()) == 1 and f"'{field}'" in msg
@@ -220,19 +221,19 @@ def test_unsweepable_and_bad_specs_refused(batched):
     for spec in ("init_alpha=0.5,1", "target_entropy_scale=1,2", "nope=1,2", "beta", "beta=a,b",
                  "seed=1,2"):
         with pytest.raises(ConfigError):
-            sweep.parse_sweep(spec)
+            sweep_spec.parse_sweep(spec)
     with pytest.raises(ConfigError, match="alpha"):
-        sweep.sweep_config(tiny_tdil(), "alpha_pos", [0.5, 1.5])  # values are validated
+        sweep_spec.sweep_config(tiny_tdil(), "alpha_pos", [0.5, 1.5])  # values are validated
     with pytest.raises(ConfigError, match="gail_lr"):  # GAIL off: no GAIL optimiser to sweep
-        sweep.apply_sweep(batched["init"], "gail_lr", [1e-3] * R)
+        sweep_spec.apply_sweep(batched["init"], "gail_lr", [1e-3] * R)
     with pytest.raises(ConfigError, match="gail_lr"):
-        sweep.sweep_config(tiny_tdil(), "gail_lr", [1e-3, 1e-4])
-    assert sweep.sweep_config(tiny_tdil(variant="tdil+irl"), "gail_lr", [1e-3]).effective_beta == 0.9
+        sweep_spec.sweep_config(tiny_tdil(), "gail_lr", [1e-3, 1e-4])
+    assert sweep_spec.sweep_config(tiny_tdil(variant="tdil+irl"), "gail_lr", [1e-3]).effective_beta == 0.9
 
 
 def test_parse_sweep():
-    assert sweep.parse_sweep("beta=0,0.1,0.5") == ("beta", [0.0, 0.1, 0.5])
-    assert sweep.parse_sweep(" actor_lr = 1e-4,3e-4 ") == ("actor_lr", [1e-4, 3e-4])
+    assert sweep_spec.parse_sweep("beta=0,0.1,0.5") == ("beta", [0.0, 0.1, 0.5])
+    assert sweep_spec.parse_sweep(" actor_lr = 1e-4,3e-4 ") == ("actor_lr", [1e-4, 3e-4])
 
 
 def test_learning_rate_sweep_sets_optimiser_states(batched):
@@ -241,33 +242,33 @@ def test_learning_rate_sweep_sets_optimiser_states(batched):
     assert sorted(paths) == sorted(set(hparams.of_kind("lr")) - {"gail_lr"})
     for field, path in paths.items():
         vals = [1e-4 * (i + 1) for i in range(R)]
-        s2 = sweep.apply_sweep(s, field, vals)
-        np.testing.assert_allclose(sweep.swept_values(s2, field), vals, rtol=1e-6)
+        s2 = sweep_spec.apply_sweep(s, field, vals)
+        np.testing.assert_allclose(sweep_spec.swept_values(s2, field), vals, rtol=1e-6)
         assert hparams.get_path(s2, path).hyperparams["learning_rate"].shape == (R,)
-    s2 = sweep.apply_sweep(s, "gamma", [0.9, 0.95, 0.97, 0.99])
+    s2 = sweep_spec.apply_sweep(s, "gamma", [0.9, 0.95, 0.97, 0.99])
     np.testing.assert_allclose(np.asarray(s2.hparams["gamma"]), [0.9, 0.95, 0.97, 0.99], rtol=1e-6)
     np.testing.assert_allclose(np.asarray(s2.hparams["tau"]), np.asarray(s.hparams["tau"]))
 
 
 def test_beta_sweep_turns_gail_on_and_sets_hparams(demo, batched):
     values = [0.0, 0.5]
-    cfg = sweep.sweep_config(tiny_tdil(), "beta", values)
+    cfg = sweep_spec.sweep_config(tiny_tdil(), "beta", values)
     assert cfg.effective_beta == 0.5          # the program is built with GAIL on
     tr = make_tdil_trainer(cfg, demo)
-    bt = sweep.make_batched(tr, R)
-    abstract = jax.eval_shape(bt.init, sweep.run_keys(cfg.seed, R))  # traced, not compiled
+    bt = batching.make_batched(tr, R)
+    abstract = jax.eval_shape(bt.init, batching.run_keys(cfg.seed, R))  # traced, not compiled
     assert abstract.extra.gail_params is not None
     assert all(l.shape[0] == R for l in jax.tree_util.tree_leaves(abstract.extra.gail_opt_state))
     # per-run values: run i has values[i // seeds] (2 seeds x 2 values)
     per_run = [values[i // 2] for i in range(R)]
-    s = sweep.apply_sweep(batched["init"], "beta", per_run)
+    s = sweep_spec.apply_sweep(batched["init"], "beta", per_run)
     np.testing.assert_array_equal(np.asarray(s.hparams["beta"]), np.float32(per_run))
     assert np.asarray(s.hparams["beta"]).dtype == np.float32
     np.testing.assert_array_equal(np.asarray(s.hparams["gamma"]), batched["init"].hparams["gamma"])
     # the original is untouched (apply_sweep is functional)
     np.testing.assert_array_equal(batched["init"].hparams["beta"], np.zeros(R, np.float32))
     # all-zero beta sweep: GAIL stays off
-    assert sweep.sweep_config(tiny_tdil(), "beta", [0.0]).effective_beta == 0.0
+    assert sweep_spec.sweep_config(tiny_tdil(), "beta", [0.0]).effective_beta == 0.0
 
 
 def test_results_from_rows():
@@ -277,7 +278,7 @@ def test_results_from_rows():
             {"seed": 1, "env_steps": 1, "eval/return": 40.0, "eval/relative_reward": 0.1},
             {"seed": 1, "env_steps": 2, "eval/return": 50.0, "eval/relative_reward": 0.8}]
     runs = [{"run": 0, "value": 0.1}, {"run": 1, "value": 0.1}]
-    (e,) = sweep.summarize(rows, runs, 10.0, "beta")
+    (e,) = results.summarize(rows, runs, 10.0, "beta")
     assert runs[0]["final_return"] == 20.0 and runs[0]["oracle_return"] == 30.0
     assert runs[0]["blind_return"] == 10.0 and runs[1]["blind_return"] == 50.0
     assert runs[0]["blind_decrease_ratio"] == pytest.approx(-2 / 3) and runs[1]["blind_decrease_ratio"] == 0.0
@@ -443,7 +444,7 @@ def test_sweep_resume_from_the_command_line(sweep_dirs, point_demo_path, capsys)
 
     _, killed, (_, _, res_k) = sweep_dirs
     saved = json.loads((killed / "config.json").read_text())
-    assert sweep.saved_sweep(saved) == (2, SWEEP)
+    assert sweep_spec.saved_sweep(saved) == (2, SWEEP)
     assert main(["--resume", str(killed), "--quiet"]) == 0
     assert json.loads((killed / "results.json").read_text())["table"] == res_k["table"]
     assert "4 runs (2 seeds x alpha_pos=0.9,0.99)" in capsys.readouterr().err

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from tdil_jax import algorithms
 from tdil_jax.trainer import Trainer, UpdateCarry, build_trainer, make_base
 from tdil_jax.types import expert_data, sample_expert
 
@@ -25,3 +26,6 @@ def make_bc_trainer(cfg, demo, env=None) -> Trainer:
         return c._replace(sac=sac_state), m
 
     return build_trainer(cfg, env, benv, sac, update, "bc", init_extra=lambda k: expert0)
+
+
+algorithms.register(algorithms.Algorithm("bc", make_bc_trainer, learner="bc", plot_keys=("bc_mse",)))

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from tdil_jax import algorithms
 from tdil_jax import buffer as buffer_lib
 from tdil_jax import discriminator as disc_lib
 from tdil_jax.networks import PairDiscriminator
@@ -65,3 +66,6 @@ def make_gail_trainer(cfg, demo, env=None) -> Trainer:
         return c._replace(sac=sac_state, extra=g), {**m, **m_d, "reward/agent": jnp.mean(reward)}
 
     return build_trainer(cfg, env, benv, sac, update, "gail", init_extra=init_extra)
+
+
+algorithms.register(algorithms.Algorithm("gail", make_gail_trainer, learner="gail", plot_keys=("reward/agent", "gail/acc")))

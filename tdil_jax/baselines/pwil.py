@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from tdil_jax import algorithms
 from tdil_jax.trainer import Trainer, build_trainer, make_base, sac_update
 from tdil_jax.types import Transition
 
@@ -81,3 +82,6 @@ def make_pwil_trainer(cfg, demo, env=None) -> Trainer:
 
     return build_trainer(cfg, env, benv, sac, sac_update(sac, cfg.batch_size), "pwil", init_extra=init_extra,
                          on_transition=on_transition)
+
+
+algorithms.register(algorithms.Algorithm("pwil", make_pwil_trainer, learner="pwil", plot_keys=("train/return",)))

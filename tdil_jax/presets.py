@@ -1,0 +1,49 @@
+"""The settings a run starts from: per-environment presets and the CPU preset (`--cpu`),
+each a dict of the Config fields that differ from the dataclass defaults."""
+
+from __future__ import annotations
+
+from typing import Any
+
+# Per-environment presets (fields that differ from the dataclass defaults).
+# GPU-sized: many environments in parallel, several updates per iteration.
+_GPU = dict(num_envs=128, updates_per_env_step=0.5, batch_size=512, chunk_env_steps=25_600,
+            eval_every=51_200, warmup_steps=8192)
+# Robust evaluation beside the nominal one (tdil_jax.protocols): 20 random first actions, and
+# 10x the reset noise of hopper / walker2d (brax's scale 5e-3; 5x for humanoid's 1e-2, 5x for
+# halfcheetah's and ant's 0.1)
+_ROBUST = ("random_start:20", "reset_noise:0.05")
+PRESETS: dict[str, dict[str, Any]] = {
+    "hopper": dict(_GPU, total_env_steps=2_000_000, eval_protocols=_ROBUST),
+    "walker2d": dict(_GPU, total_env_steps=3_000_000, eval_protocols=_ROBUST),
+    "halfcheetah": dict(_GPU, total_env_steps=3_000_000, eval_protocols=("random_start:20", "reset_noise:0.5")),
+    "ant": dict(_GPU, total_env_steps=3_000_000, eval_protocols=("random_start:20", "reset_noise:0.5")),
+    "humanoid": dict(_GPU, total_env_steps=5_000_000, eval_protocols=_ROBUST),
+    # AdroitHandDoor-v1 as the paper runs it: 200-step episodes, up to 1M steps, evaluation
+    # episodes that start with five random-action steps (success rate beside the return);
+    # robust: 20 random first steps (the door has no reset-noise scale)
+    "door": dict(_GPU, total_env_steps=1_000_000, episode_length=200, eval_random_steps=5,
+                 eval_protocols=("random_start:20",)),
+    # cheap environments for tests and demos of the code path
+    "point": dict(episode_length=50, total_env_steps=20_000, chunk_env_steps=1000, eval_every=5000,
+                  warmup_steps=500, hidden_sizes=(64, 64), disc_hidden_sizes=(64, 64),
+                  batch_size=64, buffer_size=50_000, eval_episodes=4, checkpoint_every=5000),
+}
+
+
+# Settings affordable on a CPU of a few cores (`--cpu`, issue #22), applied over the env's
+# preset. Each differs from the reference (docs/DESIGN.md §1-7) for throughput only (reasons beside each
+# field; the measured speed and learning curve: bench/results/hopper_cpu/).
+CPU_PRESET: dict[str, Any] = dict(
+    total_env_steps=200_000,
+    num_envs=4,                      # ref. 1: four envs per iteration amortise the env-step overhead
+    updates_per_env_step=1.0,        # as the reference
+    batch_size=64,                   # ref. 256: SAC and D updates 4x cheaper
+    hidden_sizes=(256, 256),         # ref. 3x256: the shipped demos' experts used 2x256; half the SAC cost
+    disc_hidden_sizes=(128, 128),    # ref. 3x256: one 128x128 matmul per (s', s_e) pair, ~8x cheaper reward
+    reward_path="split_bf16",        # bf16 hidden matmuls: 2x fp32 on an avx512_bf16 CPU, within 2 % of faithful;
+                                     # the train CLI measures split against it and keeps the faster (cpu_note)
+    relabel_every=2_500,             # amortised R_TDIL: stored at insert; buffer + demo relabelled every 10k env steps
+    buffer_size=200_000,             # ref. 1e6: the run's length, so nothing is dropped either way
+    warmup_steps=2000, chunk_env_steps=5000, eval_every=10_000, eval_episodes=5, checkpoint_every=20_000,
+)
