@@ -31,8 +31,8 @@ class RunResult:
     state: object           # the final train state (R runs: every leaf [R, ...])
     history: list           # one dict per evaluation (and run, with its `seed` id) of this process
     out_dir: Path
-    wall_clock_s: float
-    compile_s: float
+    wall_clock_s: float     # seconds of training, summed over the segments of a resumed run
+    compile_s: float        # of this process's first chunk
     selection: Any          # best oracle / blind values and steps over the whole run (R runs: a list)
 
 
@@ -53,7 +53,8 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     (label, metric) pairs for the progress bar; `references` maps plotted keys to a dashed
     "demo" line."""
     runs = one_run(trainer) if runs is None else runs
-    cfg, out, t_start = runs.trainer.cfg, Path(out_dir), time.time()
+    cfg, out = runs.trainer.cfg, Path(out_dir)
+    t_process = t_start = time.time()  # the deadline counts this process; time_s the whole run
     out.mkdir(parents=True, exist_ok=True)
     ckpts = Checkpoints(out, runs, resume)
     start = ckpts.resume_step() if resume else None
@@ -63,6 +64,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
         state = jax.block_until_ready(runs.prefill(runs.init()))
     else:
         state = runs.restore(ckpts.ckpts, start)
+        t_start -= _elapsed_at(out, start)  # time_s and wall_clock_s go on from the earlier segments
     selection = Selection(out, runs, state, resumed=start is not None)
     logger, history, compile_s = MetricsLogger(out), [], 0.0
     steps = last_ckpt = int(runs.take(state.env_steps, 0))
@@ -84,7 +86,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
                 if bad:
                     _write_rows(logger, steps, rows, runs)
                     raise FloatingPointError(_nonfinite_message(bad, c, steps, ckpts, runs))
-                last = c == cfg.num_chunks - 1 or (deadline_s is not None and time.time() - t_start > deadline_s)
+                last = c == cfg.num_chunks - 1 or (deadline_s is not None and time.time() - t_process > deadline_s)
                 shown = progress
                 if (c + 1) % evals_every == 0 or last or c == chunk0:
                     for i, (row, ev) in enumerate(zip(rows, runs.evaluations(state, steps))):
@@ -106,6 +108,14 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     _plot(out, runs, plot_keys, title or f"{cfg.env}", references)
     return RunResult(state=state, history=history, out_dir=out, wall_clock_s=time.time() - t_start,
                      compile_s=compile_s, selection=selection.saved)
+
+
+def _elapsed_at(out: Path, steps: int) -> float:
+    """time_s of the last metrics row at or before `steps` (the checkpoint a resume starts
+    from): the training time of the earlier segments; 0 without one."""
+    path = out / "metrics.jsonl"
+    rows = [r for r in (read_jsonl(path) if path.is_file() else []) if r.get("env_steps", steps + 1) <= steps]
+    return float(rows[-1].get("time_s", 0.0)) if rows else 0.0
 
 
 def _mean(rows: list[dict], key: str) -> float:

@@ -19,11 +19,15 @@ def test_expert_trains_resumes_and_collects(tmp_path):
     first = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
     assert first[-1]["env_steps"] == 328 and "eval/return" in first[-1]
     assert json.loads((out / "summary.json").read_text())["env_steps"] == 328
+    # as if the first segment had trained for 1000 s: time_s goes on from there after a resume
+    (out / "metrics.jsonl").write_text("".join(json.dumps({**r, "time_s": r["time_s"] + 1000}) + "\n" for r in first))
     # resume continues from the saved state to the new total and then collects
     assert main(["--resume", str(out), "--steps", "928", "--collect", "3", "--quiet"]) == 0
     rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["env_steps"] == 928 and rows[-1]["grad_steps"] == 800
+    assert all(r["time_s"] > first[-1]["time_s"] + 1000 for r in rows[len(first):])
     summary = json.loads((out / "summary.json").read_text())
+    assert summary["wall_clock_s"] > first[-1]["time_s"] + 1000
     assert summary["preset"] == "default" and summary["config"]["total_env_steps"] == 928
     d = demos.load(out / "demo_point.npz", num_demos=3, obs_size=2, action_size=2)
     assert d.num_episodes == 3 and np.all(d.episode_length == 20)
