@@ -50,6 +50,27 @@ def _drop_partial_last_line(path: pathlib.Path) -> None:
             f.truncate(data.rfind(b"\n") + 1)
 
 
+def _drop_rows_after(path: pathlib.Path, step: int, is_csv: bool) -> None:
+    """Rewrites `path` (atomically) without the rows whose step is past `step`: the rows a
+    killed run wrote after its last checkpoint, which its resume writes again."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return
+    from tdil_jax.io import write_text
+
+    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    head, body = (lines[:1], lines[1:]) if is_csv else ([], lines)
+
+    def step_of(line: str) -> float:
+        if is_csv:
+            first = next(csv.reader([line]), [""])
+            return float(first[0]) if first and first[0] else -math.inf
+        return float(json.loads(line).get("step", -math.inf)) if line.strip() else -math.inf
+
+    kept = [ln for ln in body if step_of(ln) <= step]
+    if len(kept) < len(body):
+        write_text(path, "".join(head + kept))
+
+
 class _TensorBoard:
     """Synchronous TensorBoard scalar writer (tensorboardX event file format).
 
@@ -83,7 +104,9 @@ class MetricsLogger:
     Every sink is flushed after each :meth:`write`, so a killed run keeps all
     rows written so far. Writing into an existing directory appends (a partial
     last line left by a killed run is dropped first); the CSV then keeps the
-    header already in the file.
+    header already in the file. ``keep_until=step`` (a resume from the checkpoint at that
+    step) first drops the JSONL and CSV rows past it, so no step appears twice; TensorBoard
+    keeps its events.
 
     The CSV columns are fixed by the first row: ``step``, ``seed`` (if given),
     then its metric keys sorted. Later rows leave missing columns empty, and
@@ -96,7 +119,8 @@ class MetricsLogger:
       csv: write ``out_dir/metrics.csv``.
     """
 
-    def __init__(self, out_dir: str | os.PathLike, *, tensorboard: bool = True, jsonl: bool = True, csv: bool = True):
+    def __init__(self, out_dir: str | os.PathLike, *, tensorboard: bool = True, jsonl: bool = True, csv: bool = True,
+                 keep_until: int | None = None):
         self.out_dir = pathlib.Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.jsonl_path = self.out_dir / "metrics.jsonl"
@@ -107,6 +131,10 @@ class MetricsLogger:
         self._csv_columns: list[str] | None = None
         self._tb = None
         self._closed = False
+        if keep_until is not None:
+            for path, is_csv in ((self.jsonl_path, False), (self.csv_path, True)):
+                _drop_partial_last_line(path)
+                _drop_rows_after(path, keep_until, is_csv)
         if jsonl:
             _drop_partial_last_line(self.jsonl_path)
             self._jsonl = open(self.jsonl_path, "a", encoding="utf-8")

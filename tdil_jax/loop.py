@@ -66,7 +66,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
         state = runs.restore(ckpts.ckpts, start)
         t_start -= _elapsed_at(out, start)  # time_s and wall_clock_s go on from the earlier segments
     selection = Selection(out, runs, state, resumed=start is not None)
-    logger, history, compile_s = MetricsLogger(out), [], 0.0
+    logger, history, compile_s = MetricsLogger(out, keep_until=start), [], 0.0
     steps = last_ckpt = int(runs.take(state.env_steps, 0))
     chunk0, evals_every = _chunks_done(cfg, steps), cfg.eval_every // cfg.chunk_env_steps
     total = cfg.warmup_iterations * cfg.num_envs + cfg.num_chunks * cfg.chunk_env_steps

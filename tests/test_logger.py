@@ -102,6 +102,21 @@ def test_append_to_existing_run_keeps_header(tmp_path):
     assert list(table[0]) == ["step", "a", "b"] and table[1] == {"step": "3", "a": "", "b": "3.0"}
 
 
+def test_resume_drops_the_rows_past_its_checkpoint(tmp_path):
+    """A run killed after its checkpoint at step 2 wrote rows 3 and 4; its resume writes
+    them again, and each step appears once."""
+    with lg.MetricsLogger(tmp_path, tensorboard=False) as log:
+        for step in (1, 2, 3, 4):
+            log.write(step, {"a": float(step)}, seed=0)
+    with lg.MetricsLogger(tmp_path, tensorboard=False, keep_until=2) as log:
+        for step in (3, 4):
+            log.write(step, {"a": 10.0 * step}, seed=0)
+    rows = lg.read_jsonl(tmp_path / "metrics.jsonl")
+    assert [(r["step"], r["a"]) for r in rows] == [(1, 1.0), (2, 2.0), (3, 30.0), (4, 40.0)]
+    assert [(r["step"], r["a"]) for r in _read_csv(tmp_path / "metrics.csv")] == [
+        ("1", "1.0"), ("2", "2.0"), ("3", "30.0"), ("4", "40.0")]
+
+
 def test_read_jsonl_tolerates_only_a_broken_last_line(tmp_path):
     p = tmp_path / "m.jsonl"
     p.write_text('{"step": 1}\n\n{"step": 2}\n{"ste')
