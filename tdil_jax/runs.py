@@ -83,8 +83,9 @@ class Runs:
         if not cfg.checkpoint_buffer:
             empty = buffer_lib.init(cfg.buffer_size, abstract.buffer.data.obs.shape[-1],
                                     abstract.buffer.data.action.shape[-1], cfg.num_envs)
+            steps = jax.device_get(state.env_steps)  # a host copy: prefill donates the state
             state = self.prefill(state.replace(buffer=self.stack([empty] * len(ckpts))))\
-                .replace(env_steps=state.env_steps)
+                .replace(env_steps=jnp.asarray(steps))
         return self.place(state)
 
 

@@ -1,6 +1,8 @@
 """The expert CLI end to end on the cheap env: train, resume, collect demos that load."""
 
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -8,6 +10,9 @@ from tdil_jax import demos
 from tdil_jax.expert import main
 
 from conftest import tiny_cli
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from carry_run import main as carry_run  # noqa: E402
 
 ARGS = ["--env", "point", "--quiet", *tiny_cli(checkpoint_every=200)]
 
@@ -19,6 +24,8 @@ def test_expert_trains_resumes_and_collects(tmp_path):
     first = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
     assert first[-1]["env_steps"] == 328 and "eval/return" in first[-1]
     assert json.loads((out / "summary.json").read_text())["env_steps"] == 328
+    carried = tmp_path / "carried"   # (test_carried_run_resumes_without_its_buffer)
+    assert carry_run([str(out), str(carried)]) == 0
     # as if the first segment had trained for 1000 s: time_s goes on from there after a resume
     (out / "metrics.jsonl").write_text("".join(json.dumps({**r, "time_s": r["time_s"] + 1000}) + "\n" for r in first))
     # resume continues from the saved state to the new total and then collects
@@ -41,6 +48,26 @@ def test_expert_trains_resumes_and_collects(tmp_path):
     e = d.episode(0)
     np.testing.assert_array_equal(e["obs"][1:], e["next_obs"][:-1])
     assert e["truncated"][-1] and not e["truncated"][:-1].any() and not e["terminated"].any()
+    _carried_resumes(carried, out)
+
+
+def _carried_resumes(carried, original):
+    """bench/carry_run.py's copy of a run (no replay buffer, for moving a long run between
+    machines): far smaller checkpoint, and `--resume` restores its weights and step counts,
+    refills the buffer with a warm-up and trains on to the new total."""
+    size = lambda d: sum(f.stat().st_size for f in d.rglob("*") if f.is_file())
+    assert size(carried / "checkpoints") < size(original / "checkpoints") / 2  # (3 vs 1 checkpoints too)
+    saved = json.loads((carried / "config.json").read_text())
+    assert saved["config"]["checkpoint_buffer"] is False and saved["carried_from"]["step"] == 328
+    from tdil_jax.checkpoint import Checkpointer
+
+    ck = Checkpointer(carried / "checkpoints", keep=None)
+    assert ck.all_steps() == [328]
+    ck.close()
+    assert main(["--resume", str(carried), "--steps", "728", "--quiet"]) == 0
+    rows = [json.loads(l) for l in (carried / "metrics.jsonl").read_text().splitlines()]
+    assert [r["env_steps"] for r in rows][-3:] == [328, 528, 728] and rows[-1]["grad_steps"] == 600
+    assert np.isfinite(rows[-1]["eval/return"]) and np.isfinite(rows[-1]["critic_loss"])
 
 
 def test_expert_refuses_fresh_run_over_old_checkpoints(tmp_path, capsys):

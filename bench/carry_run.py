@@ -1,0 +1,81 @@
+"""A run directory, small enough to commit, that the next machine resumes (issue 30).
+
+    python bench/carry_run.py RUN DEST      # DEST: RUN without its replay buffer
+    python -m tdil_jax.expert --resume DEST_COPY --time-limit S   # later, elsewhere
+
+Development machines are wiped between sessions and a long CPU run (the ant expert) outlives
+one. Its full checkpoint holds the replay buffer (tens of MB); this writes DEST with the same
+config.json (``checkpoint_buffer`` set to false), metrics, selection and selected policies,
+and one checkpoint of the newest step without the buffer. `--resume` of DEST restores the
+networks, optimiser moments, temperature and step counts, and refills an empty buffer with a
+warm-up from the restored policy (`Runs.restore`): the curve goes on from the same weights,
+but it is not the exact resume that the full checkpoint gives. Expert runs (one run) only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import jax
+
+from tdil_jax import cli
+from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.io import write_json
+from tdil_jax.runs import saved_state
+
+SKIP = {"checkpoints", "tb", "policies"}   # rewritten (checkpoints), not needed (tb), pruned (policies)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run")
+    p.add_argument("dest")
+    p.add_argument("--keep-policies", type=int, default=1, help="newest evaluation policies to keep")
+    a = p.parse_args(argv)
+    run, dest = Path(a.run), Path(a.dest)
+    if dest.exists():
+        sys.exit(f"carry_run: {dest} exists; remove it or choose another DEST")
+    saved = json.loads((run / "config.json").read_text())
+    cfg, _ = cli.resume_config(str(run))
+    if saved.get("algo") != "sac-expert":
+        sys.exit(f"carry_run: {run} was made by {saved.get('algo')!r}; only expert runs "
+                 f"(python -m tdil_jax.expert) are supported")
+    from tdil_jax.trainer import make_sac_trainer
+
+    trainer = make_sac_trainer(cfg)
+    full = Checkpointer(run / "checkpoints", keep=None)
+    step = full.latest_step()
+    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.seed))
+    state = full.restore(step, saved_state(cfg, abstract))
+    full.close()
+
+    tmp = dest.with_name(dest.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in run.iterdir():
+        if f.name in SKIP:
+            continue
+        (shutil.copytree if f.is_dir() else shutil.copy2)(f, tmp / f.name)
+    pols = sorted((run / "policies").iterdir(), key=lambda d: int(d.name)) if (run / "policies").is_dir() else []
+    for d in pols[-a.keep_policies:] if a.keep_policies > 0 else []:
+        shutil.copytree(d, tmp / "policies" / d.name)
+    saved["config"]["checkpoint_buffer"] = False
+    saved["carried_from"] = {"run": str(run), "step": int(step),
+                             "note": "checkpoint without the replay buffer (bench/carry_run.py): a "
+                                     "--resume refills the buffer with a warm-up from the restored policy"}
+    write_json(tmp / "config.json", saved)
+    light = Checkpointer(tmp / "checkpoints", keep=None)
+    light.save(step, state.replace(buffer=None))
+    light.close()
+    tmp.rename(dest)
+    size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
+    print(f"carry_run: {dest} (step {step}, {size / 1e6:.1f} MB, no replay buffer)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
