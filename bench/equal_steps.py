@@ -1,0 +1,85 @@
+"""Per-seed evaluations of several runs at the env steps they all reached (a markdown table).
+
+    python bench/equal_steps.py bc=runs/hc_bc tdil+bc=runs/hc_tdil --every 20000 --out table.md
+
+Each NAME=RUN_DIR is a `python -m tdil_jax.train` directory (one run or `--seeds`/`--sweep`
+runs, whose rows carry `seed` and `sweep/<field>`). A cell is the values of one metric at one
+evaluation step, one per run of that directory ("a, b, c"); only steps every directory
+evaluated are shown (or every `--every`-th of them), so methods are compared at equal steps
+and seeds. The last row is the mean ± std over seeds at the largest common step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+
+def eval_rows(run_dir: Path, key: str) -> dict[int, dict]:
+    """{env_steps: {run label: value}} of `key` in RUN_DIR/metrics.jsonl (the last row per step)."""
+    out: dict[int, dict] = {}
+    for line in (run_dir / "metrics.jsonl").read_text().splitlines():
+        r = json.loads(line)
+        if key in r:
+            sweep = ",".join(f"{k[6:]}={v:g}" for k, v in r.items() if k.startswith("sweep/"))
+            label = f"{sweep} seed {r.get('seed', 0)}" if sweep else f"seed {r.get('seed', 0)}"
+            out.setdefault(int(r["env_steps"]), {})[label] = float(r[key])
+    return out
+
+
+def default_keys(run_dir: Path) -> list[str]:
+    """The normalised return, nominal first, then each protocol's, as RUN_DIR logged them."""
+    seen = {}
+    for line in (run_dir / "metrics.jsonl").read_text().splitlines():
+        seen.update(dict.fromkeys(k for k in json.loads(line)
+                                  if k.startswith("eval/") and k.endswith("normalized_return")))
+    return sorted(seen, key=lambda k: (k != "eval/normalized_return", k))
+
+
+def table(named: list[tuple[str, Path]], key: str, every: int = 0) -> str:
+    per = {name: eval_rows(d, key) for name, d in named}
+    common = sorted(set.intersection(*(set(v) for v in per.values())))
+    if not common:
+        raise SystemExit(f"equal_steps: no evaluation step holds {key!r} in every run directory")
+    shown = [s for s in common if not every or s % every < min(every, 5000) or s == common[-1]]
+    lines = [f"{key}, per run (one value per seed):", "",
+             "| env steps | " + " | ".join(n for n, _ in named) + " |", "|---" * (len(named) + 1) + "|"]
+    for s in shown:
+        lines.append(f"| {s:,} | " + " | ".join(", ".join(f"{v:.2f}" for v in per[n][s].values())
+                                                 for n, _ in named) + " |")
+    last = common[-1]
+    lines.append(f"| **{last:,}, mean ± std** | " + " | ".join(
+        f"{np.mean(list(per[n][last].values())):.3f} ± {np.std(list(per[n][last].values())):.3f}"
+        for n, _ in named) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", metavar="NAME=RUN_DIR")
+    p.add_argument("--keys", default=None, help="comma-separated metrics (default: the normalised "
+                   "return, nominal and under each protocol the first directory evaluated)")
+    p.add_argument("--every", type=int, default=0, help="show only about every N env steps (and the last)")
+    p.add_argument("--out", default=None, help="also write the tables here")
+    a = p.parse_args(argv)
+    named = []
+    for spec in a.runs:
+        name, sep, d = spec.partition("=")
+        if not sep or not (Path(d) / "metrics.jsonl").is_file():
+            sys.exit(f"equal_steps: {spec!r} is not NAME=RUN_DIR with a metrics.jsonl")
+        named.append((name, Path(d)))
+    keys = a.keys.split(",") if a.keys else default_keys(named[0][1])
+    text = "\n\n".join(table(named, k, a.every) for k in keys if k) + "\n"
+    print(text, end="")
+    if a.out:
+        Path(a.out).write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
