@@ -5,26 +5,25 @@
 Each NAME=RUN_DIR is a `python -m tdil_jax.train` directory (one run or `--seeds`/`--sweep`
 runs, whose rows carry `seed` and `sweep/<field>`). A cell is the values of one metric at one
 evaluation step, one per run of that directory ("a, b, c"); only steps every directory
-evaluated are shown (or every `--every`-th of them), so methods are compared at equal steps
+evaluated are shown (with `--every N`, the first of them in each N env steps, and the last), so methods are compared at equal steps
 and seeds. The last row is the mean ± std over seeds at the largest common step.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from tdil_jax.logger import read_jsonl
 
 
-def eval_rows(run_dir: Path, key: str) -> dict[int, dict]:
-    """{env_steps: {run label: value}} of `key` in RUN_DIR/metrics.jsonl (the last row per step)."""
+def eval_rows(rows: list[dict], key: str) -> dict[int, dict]:
+    """{env_steps: {run label: value}} of `key` in a run directory's metric rows (the last row per step)."""
     out: dict[int, dict] = {}
-    for line in (run_dir / "metrics.jsonl").read_text().splitlines():
-        r = json.loads(line)
+    for r in rows:
         if key in r:
             sweep = ",".join(f"{k[6:]}={v:g}" for k, v in r.items() if k.startswith("sweep/"))
             label = f"{sweep} seed {r.get('seed', 0)}" if sweep else f"seed {r.get('seed', 0)}"
@@ -32,21 +31,21 @@ def eval_rows(run_dir: Path, key: str) -> dict[int, dict]:
     return out
 
 
-def default_keys(run_dir: Path) -> list[str]:
-    """The normalised return, nominal first, then each protocol's, as RUN_DIR logged them."""
+def default_keys(rows: list[dict]) -> list[str]:
+    """The normalised return, nominal first, then each protocol's, as these rows logged them."""
     seen = {}
-    for line in (run_dir / "metrics.jsonl").read_text().splitlines():
-        seen.update(dict.fromkeys(k for k in json.loads(line)
-                                  if k.startswith("eval/") and k.endswith("normalized_return")))
+    for r in rows:
+        seen.update(dict.fromkeys(k for k in r if k.startswith("eval/") and k.endswith("normalized_return")))
     return sorted(seen, key=lambda k: (k != "eval/normalized_return", k))
 
 
-def table(named: list[tuple[str, Path]], key: str, every: int = 0) -> str:
-    per = {name: eval_rows(d, key) for name, d in named}
+def table(named: list[tuple[str, list]], key: str, every: int = 0) -> str:
+    per = {name: eval_rows(rows, key) for name, rows in named}
     common = sorted(set.intersection(*(set(v) for v in per.values())))
     if not common:
         raise SystemExit(f"equal_steps: no evaluation step holds {key!r} in every run directory")
-    shown = [s for s in common if not every or s % every < min(every, 5000) or s == common[-1]]
+    shown = [s for i, s in enumerate(common) if not every or i == 0 or s // every > common[i - 1] // every
+             or s == common[-1]]
     lines = [f"{key}, per run (one value per seed):", "",
              "| env steps | " + " | ".join(n for n, _ in named) + " |", "|---" * (len(named) + 1) + "|"]
     for s in shown:
@@ -72,7 +71,7 @@ def main(argv=None) -> int:
         name, sep, d = spec.partition("=")
         if not sep or not (Path(d) / "metrics.jsonl").is_file():
             sys.exit(f"equal_steps: {spec!r} is not NAME=RUN_DIR with a metrics.jsonl")
-        named.append((name, Path(d)))
+        named.append((name, read_jsonl(Path(d) / "metrics.jsonl")))
     keys = a.keys.split(",") if a.keys else default_keys(named[0][1])
     text = "\n\n".join(table(named, k, a.every) for k in keys if k) + "\n"
     print(text, end="")

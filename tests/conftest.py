@@ -1,15 +1,17 @@
 """Shared fixtures: tiny configs and compiled trainers reused across tests (compiles are slow)."""
 
 import os
+import tempfile
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "egl")  # read when mujoco is first imported (Mesa's EGL on CPU)
 # One persistent XLA cache for the whole run, both workers and every CLI subprocess (they inherit
 # the environment): the many tests that build the same tiny program compile it once. Keys hash the
-# program, options and versions, so a hit is the same executable a fresh compile would give.
+# program, options, versions and XLA_FLAGS (the AVX2 portable-reference runs compile their own),
+# so a hit is the same executable a fresh compile would give.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
-                      os.path.join(__import__("tempfile").gettempdir(), f"tdil_jax-tests-xla-cache-{os.getuid()}"))
+                      os.path.join(tempfile.gettempdir(), f"tdil_jax-tests-xla-cache-{os.getuid()}"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 import pytest  # noqa: E402

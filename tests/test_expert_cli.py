@@ -24,7 +24,7 @@ def test_expert_trains_resumes_and_collects(tmp_path):
     first = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
     assert first[-1]["env_steps"] == 328 and "eval/return" in first[-1]
     assert json.loads((out / "summary.json").read_text())["env_steps"] == 328
-    carried = tmp_path / "carried"   # (test_carried_run_resumes_without_its_buffer)
+    carried = tmp_path / "carried"   # resumed below (_carried_resumes)
     assert carry_run([str(out), str(carried)]) == 0
     # as if the first segment had trained for 1000 s: time_s goes on from there after a resume
     (out / "metrics.jsonl").write_text("".join(json.dumps({**r, "time_s": r["time_s"] + 1000}) + "\n" for r in first))
