@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax import demos  # noqa: E402
 from tdil_jax.envs import BatchedEnv, make_env  # noqa: E402
-from tdil_jax.expert import package_versions  # noqa: E402
+from tdil_jax.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.rollout import replay  # noqa: E402
 

@@ -39,7 +39,7 @@ from tdil_jax import rewards as rewards_lib  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.envs import BatchedEnv, make_env  # noqa: E402
-from tdil_jax.expert import package_versions  # noqa: E402
+from tdil_jax.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.batching import make_batched, run_keys  # noqa: E402
 from tdil_jax.tdil import TDIL, make_tdil_trainer, sample_expert  # noqa: E402

@@ -30,7 +30,8 @@ from tdil_jax import demos, loop  # noqa: E402
 from tdil_jax.checkpoint import Checkpointer  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.envs import env_kwargs, make_env  # noqa: E402
-from tdil_jax.expert import collect_demos, package_versions  # noqa: E402
+from tdil_jax.expert import collect_demos  # noqa: E402
+from tdil_jax.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.trainer import make_sac_trainer  # noqa: E402
 

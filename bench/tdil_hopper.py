@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tdil_jax import rewards  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
-from tdil_jax.expert import package_versions  # noqa: E402
+from tdil_jax.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
 from tdil_jax.train import run_tdil  # noqa: E402

@@ -11,6 +11,10 @@ import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
 
+class CheckpointMismatch(ValueError):
+    """A checkpoint whose leaves do not fit the structure asked for (another build wrote it)."""
+
+
 def _leaf_key(i: int) -> str:
     return f"leaf{i:05d}"
 
@@ -59,7 +63,12 @@ class Checkpointer:
             raise FileNotFoundError(f"no checkpoint under {self.directory}")
         leaves, treedef = jax.tree_util.tree_flatten(like)
         abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, _payload(like))
-        got = self._mngr.restore(int(step), args=ocp.args.StandardRestore(abstract))
+        try:
+            got = self._mngr.restore(int(step), args=ocp.args.StandardRestore(abstract))
+        except (ValueError, KeyError) as e:  # orbax: "Structure mismatch", or a leaf's shape / dtype
+            why = "other leaves" if "Structure mismatch" in str(e) else str(e).splitlines()[0][:120]
+            raise CheckpointMismatch(f"checkpoint {step} under {self.directory} does not fit the train "
+                                     f"state of this build ({why})") from e
         out = [got[_leaf_key(i)] if _leaf_key(i) in got else jnp.zeros(l.shape, l.dtype)
                for i, l in enumerate(leaves)]
         return jax.tree_util.tree_unflatten(treedef, out)

@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import argparse
-import platform
 import sys
 from pathlib import Path
 
@@ -20,19 +19,8 @@ from tdil_jax.checkpoint import Checkpointer
 from tdil_jax.io import write_json
 from tdil_jax.envs import env_kwargs
 from tdil_jax.rollout import collect_episodes
+from tdil_jax.rundir import package_versions
 from tdil_jax.trainer import make_sac_trainer
-
-
-def package_versions() -> dict[str, str]:
-    from importlib import metadata
-
-    out = {"python": platform.python_version()}
-    for name in ("jax", "jaxlib", "flax", "optax", "mujoco", "mujoco-mjx", "brax", "orbax-checkpoint"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
 
 
 def collect_demos(trainer, actor_params, num: int, seed: int) -> list[dict]:

@@ -20,7 +20,7 @@ from tdil_jax.io import write_json
 from tdil_jax.logger import MetricsLogger, Progress, read_jsonl
 from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.plots import plot_curves
-from tdil_jax.rundir import FORMAT_VERSION, Checkpoints, Selection
+from tdil_jax.rundir import FORMAT_VERSION, Checkpoints, Selection, package_versions
 from tdil_jax.runs import Runs, one_run
 
 EVAL_PROGRESS = (("ret", "eval/return"), ("succ", SUCCESS_KEY), ("rel", BLIND_KEY))  # on the bar after an eval
@@ -60,10 +60,10 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     start = ckpts.resume_step() if resume else None
     if start is None:
         write_json(out / "config.json", {"format_version": FORMAT_VERSION, "config": cfg.to_dict(),
-                                         **(run_info or {})})
+                                         "versions": package_versions(), **(run_info or {})})
         state = jax.block_until_ready(runs.prefill(runs.init()))
     else:
-        state = runs.restore(ckpts.ckpts, start)
+        state = ckpts.restore(start)
         t_start -= _elapsed_at(out, start)  # time_s and wall_clock_s go on from the earlier segments
     selection = Selection(out, runs, state, resumed=start is not None)
     logger, history, compile_s = MetricsLogger(out, keep_until=start), [], 0.0

@@ -17,6 +17,8 @@
 from __future__ import annotations
 
 import json
+import platform
+from importlib import metadata
 from pathlib import Path
 from typing import Optional
 
@@ -24,13 +26,37 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.checkpoint import CheckpointMismatch, Checkpointer
 from tdil_jax.io import write_json
 from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY
 from tdil_jax.protocols import metric_names as protocol_names
 from tdil_jax.runs import Runs, saved_state
 
 FORMAT_VERSION = 1
+# What a checkpoint's structure depends on besides tdil_jax itself (the train state holds MJX
+# data, whose fields change between mujoco-mjx releases): recorded in config.json
+VERSIONED = ("jax", "jaxlib", "flax", "optax", "mujoco", "mujoco-mjx", "brax", "orbax-checkpoint")
+
+
+def package_versions() -> dict[str, str]:
+    """The installed versions of Python and of the packages a run's numbers and checkpoints depend on."""
+    out = {"python": platform.python_version()}
+    for name in VERSIONED:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def version_changes(saved: Optional[dict]) -> str:
+    """'mujoco-mjx 4.1.0 -> 4.2.0, ...' between the versions a run recorded and the installed ones."""
+    if not saved:
+        return "its config.json does not record the package versions it was written with"
+    now = package_versions()
+    diff = [f"{k} {saved[k]} -> {now.get(k, 'not installed')}" for k in VERSIONED
+            if k in saved and saved[k] != now.get(k)]
+    return ("written with " + ", ".join(diff)) if diff else "written with the installed package versions"
 KINDS = ("oracle", "blind", "last")  # the selected models
 
 
@@ -61,6 +87,19 @@ class Checkpoints:
             raise RunDirError(f"--resume {str(self.out)!r}: the runs' checkpoints share no step; the sweep "
                               f"cannot be resumed")
         return step
+
+    def restore(self, step: int):
+        """The runs' train states at `step`; a checkpoint another build wrote is a RunDirError that
+        names the package versions that changed."""
+        try:
+            return self.runs.restore(self.ckpts, step)
+        except CheckpointMismatch as e:
+            try:
+                saved = json.loads((self.out / "config.json").read_text()).get("versions")
+            except (OSError, ValueError, AttributeError):
+                saved = None
+            raise RunDirError(f"--resume {str(self.out)!r}: {e}; {version_changes(saved)}. Resume it with "
+                              f"those versions installed, or start a new run") from None
 
     def save(self, steps: int, state) -> None:
         saved = saved_state(self.runs.trainer.cfg, state)

@@ -94,3 +94,30 @@ def test_render_frames_not_blank(tmp_path):
     path = write_mp4(tmp_path / "v.mp4", frames, fps=10)
     import imageio.v2 as imageio
     assert len(imageio.mimread(path)) == 2
+
+
+def test_resume_from_another_build_names_the_versions(runs, tmp_path, capsys):
+    """A checkpoint that does not fit this build's train state (mujoco-mjx 4.2 changed MJX
+    data's fields) is refused in one line that names the versions that changed; the run
+    directory is left as it was."""
+    import shutil
+
+    import jax.numpy as jnp
+
+    from tdil_jax.train import main
+
+    straight, _ = runs
+    run = tmp_path / "other_build"
+    shutil.copytree(straight, run)
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["versions"]["mujoco-mjx"]  # recorded at the start of every run
+    saved["versions"]["mujoco-mjx"] = "0.0.1"
+    (run / "config.json").write_text(json.dumps(saved))
+    ck = Checkpointer(run / "checkpoints", keep=None)
+    ck.save(ck.latest_step() + 1000, {"a": jnp.ones(3)})  # the newest checkpoint: another structure
+    before = sorted(p.name for p in (run / "checkpoints").iterdir())
+    assert main(["--resume", str(run)]) == 2
+    err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("error:")]
+    assert len(err) == 1 and "does not fit the train state of this build (other leaves)" in err[0], err
+    assert "mujoco-mjx 0.0.1 -> " in err[0] and "start a new run" in err[0]
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == before
