@@ -64,6 +64,7 @@ def main(argv=None) -> int:
     p.add_argument("--tdil-time-limit", type=float, default=None)
     p.add_argument("--bc-time-limit", type=float, default=None)
     p.add_argument("--no-bc", action="store_true")
+    p.add_argument("--no-tdil", action="store_true", help="BC only (its TDIL+BC ran in another command)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     p.add_argument("--cpu", action="store_true", help="the --cpu preset under the --set flags")
     args = p.parse_args(argv)
@@ -73,8 +74,9 @@ def main(argv=None) -> int:
     sets = [a for kv in args.set for a in ("--set", kv)]
     base = [sys.executable, "-m", "tdil_jax.train", "--env", args.env, "--seeds", str(args.seeds),
             "--steps", str(args.steps), "--quiet", *(["--cpu"] if args.cpu else ["--gpu-preset"]), *sets]
-    programs = {"tdil+bc": [*base, *(["--sweep", args.sweep] if args.sweep else []), "--out", str(runs / "tdil"),
-                            *(["--time-limit", str(args.tdil_time_limit)] if args.tdil_time_limit else [])]}
+    programs = {} if args.no_tdil else {
+        "tdil+bc": [*base, *(["--sweep", args.sweep] if args.sweep else []), "--out", str(runs / "tdil"),
+                    *(["--time-limit", str(args.tdil_time_limit)] if args.tdil_time_limit else [])]}
     if not args.no_bc:
         programs["bc"] = [*base, "--algo", "bc", "--out", str(runs / "bc"),
                           *(["--time-limit", str(args.bc_time_limit)] if args.bc_time_limit else [])]
