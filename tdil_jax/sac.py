@@ -125,7 +125,10 @@ class SAC:
         if q_norm is not None:
             mean_abs_q = jax.lax.stop_gradient(_wmean(jnp.abs(q), weights))
             loss = loss * jnp.where(q_norm > 0, q_norm / jnp.maximum(mean_abs_q, 1e-6), 1.0)
-        aux = {"logp": _wmean(logp, weights)}
+        # what the policy's entropy is made of: its Gaussian's width, and the share of mean
+        # actions pinned at the tanh's ends (where a BC gradient through tanh vanishes)
+        aux = {"logp": _wmean(logp, weights), "log_std": _wmean(jnp.mean(log_std, -1), weights),
+               "saturation": _wmean(jnp.mean(jnp.abs(deterministic_action(mean)) > 0.99, -1), weights)}
         if bc is not None:
             l_bc, m_bc = self.bc_loss(actor_params, *bc)
             loss, aux = loss + l_bc, {**aux, **m_bc}
@@ -159,7 +162,8 @@ class SAC:
         sac = sac.replace(actor_params=params, actor_opt_state=opt, log_alpha=log_alpha,
                           alpha_opt_state=a_opt)
         return sac, {"actor_loss": loss, "alpha": jnp.exp(log_alpha) if alpha is None else alpha,
-                     "entropy": -aux["logp"], **({"bc_mse": aux["bc_mse"]} if bc is not None else {})}
+                     "entropy": -aux["logp"], "policy_log_std": aux["log_std"], "action_saturation": aux["saturation"],
+                     **({"bc_mse": aux["bc_mse"]} if bc is not None else {})}
 
     def bc_loss(self, actor_params, obs, action, weight):
         mean, _ = self.actor.apply(actor_params, obs)

@@ -155,8 +155,15 @@ def run_streams(cfgs: dict, out_root: Path) -> tuple[dict, dict]:
         for i, row in enumerate(res.history):
             arrays.update({f"row{i}/{k}": np.asarray(v) for k, v in row.items() if k != "time_s"})
         out[name] = arrays
-        files[name] = {f: (out_root / name / f).read_text() for f in RUN_FILES}
+        files[name] = {f: _deterministic((out_root / name / f).read_text()) for f in RUN_FILES}
     return out, files
+
+
+def _deterministic(text: str) -> str:
+    """A run file's JSON less what describes the machine, not the run (installed versions)."""
+    d = json.loads(text)
+    d.pop("versions", None) if isinstance(d, dict) else None
+    return json.dumps(d, indent=1)
 
 
 def check(tmp: Path, exact: bool | None = None) -> list[str]:
