@@ -56,6 +56,18 @@ class Checkpointer:
             for step in sorted(self.all_steps())[:-keep]:
                 self._mngr.delete(step)
 
+    def drop_after(self, step: int) -> None:
+        """Deletes the checkpoints past `step` (a resumed run's lost timeline)."""
+        for s in self.all_steps():
+            if s > step:
+                self._mngr.delete(s)
+
+    def keep_from(self, step: int) -> None:
+        """Deletes the checkpoints before `step`."""
+        for s in self.all_steps():
+            if s < step:
+                self._mngr.delete(s)
+
     def restore(self, step: Optional[int], like: Any) -> Any:
         """Restores `step` (latest if None) into the structure, shapes and dtypes of `like`."""
         step = self.latest_step() if step is None else step

@@ -65,7 +65,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     else:
         state = ckpts.restore(start)
         t_start -= _elapsed_at(out, start)  # time_s and wall_clock_s go on from the earlier segments
-    selection = Selection(out, runs, state, resumed=start is not None)
+    selection = Selection(out, runs, state, resumed_at=start)
     logger, history, compile_s = MetricsLogger(out, keep_until=start), [], 0.0
     steps = last_ckpt = int(runs.take(state.env_steps, 0))
     chunk0, evals_every = _chunks_done(cfg, steps), cfg.eval_every // cfg.chunk_env_steps
@@ -96,6 +96,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
                     shown = (*EVAL_PROGRESS, *progress)
                 _write_rows(logger, steps, rows, runs)
                 if steps - last_ckpt >= cfg.checkpoint_every or last:
+                    selection.checkpointed(steps, ckpts.oldest_kept(steps))
                     ckpts.save(steps, state)
                     last_ckpt = steps
                 bar.update(steps, **{label: _mean(rows, k) for label, k in shown if k in rows[0]})

@@ -10,8 +10,11 @@
                       docs/DESIGN.md §8), and of the last evaluation; R runs: one checkpoint with each
                       run's own selected model stacked, and `env_steps` [R] saying when each
                       was selected (-1: not yet)
-  selection.json      the running best values (R runs: a list, one entry per run), so a
-                      resumed run keeps selecting correctly
+  selection.json      the running best values (R runs: a list, one entry per run)
+  selection_at.json   the same as of each full-state checkpoint, so a resume goes on from
+                      the selection of the checkpoint it starts from: evaluations past it
+                      (a killed process's lost timeline) are forgotten, and their policies/
+                      and best_*/ checkpoints deleted
 """
 
 from __future__ import annotations
@@ -108,6 +111,15 @@ class Checkpoints:
         for ck in self.ckpts:  # only now: a kill mid-way leaves every run with the previous step
             ck.prune(self.runs.trainer.cfg.keep_checkpoints)
 
+    def oldest_kept(self, steps: int) -> Optional[int]:
+        """The oldest step every run still holds once the checkpoint at `steps` is saved and
+        pruned (None: every checkpoint is kept)."""
+        keep = self.runs.trainer.cfg.keep_checkpoints
+        if keep is None:
+            return None
+        have = sorted(set.intersection(*(set(c.all_steps()) for c in self.ckpts)) | {steps})
+        return have[-keep] if len(have) >= keep else have[0]
+
     def intact(self) -> str:
         """Where a resume would start from, for an error message."""
         good = self.common_step()
@@ -126,16 +138,40 @@ class Selection:
     """What each evaluation keeps: the policies (policies/), the runs' selected models (best_*/)
     and their running best values (selection.json)."""
 
-    def __init__(self, out: Path, runs: Runs, state, resumed: bool):
-        self.runs, self.path = runs, out / "selection.json"
+    def __init__(self, out: Path, runs: Runs, state, resumed_at: Optional[int] = None):
+        """`resumed_at`: the checkpoint step a resume starts from (None: a new run)."""
+        self.runs, self.path, self.at_path = runs, out / "selection.json", out / "selection_at.json"
         self.policies = Checkpointer(out / "policies", keep=None)
-        self.best = {k: Checkpointer(out / f"best_{k}", keep=1) for k in KINDS}
-        saved = json.loads(self.path.read_text()) if resumed and self.path.exists() else None
+        self.best = {k: Checkpointer(out / f"best_{k}", keep=None) for k in KINDS}  # pruned by `checkpointed`
+        self.at = json.loads(self.at_path.read_text()) if resumed_at is not None and self.at_path.exists() else {}
+        if resumed_at is None:
+            saved = None
+        elif str(resumed_at) in self.at:
+            saved = self.at[str(resumed_at)]
+            for c in (self.policies, *self.best.values()):
+                c.drop_after(resumed_at)
+            self.at = {k: v for k, v in self.at.items() if int(k) <= resumed_at}
+            write_json(self.path, saved)
+        else:  # a run directory from before selection_at.json: its selection as it was left
+            saved = json.loads(self.path.read_text()) if self.path.exists() else None
         if saved is None:
             self.values = [{} for _ in range(len(runs))]
         else:
             self.values = saved if runs.stacked else [saved]
         self.kept = _restore_kept(self.best, runs.trainer.selected, state) if runs.stacked else {}
+
+    def checkpointed(self, steps: int, keep_from: Optional[int]) -> None:
+        """Remembers the selection as of the full-state checkpoint at `steps`, before that
+        checkpoint is written; `keep_from`: the oldest checkpoint step still kept, so the best
+        models a resume from any kept checkpoint needs stay and older ones go."""
+        self.at = {k: v for k, v in self.at.items() if keep_from is None or int(k) >= keep_from}
+        self.at[str(steps)] = json.loads(json.dumps(self.saved))  # a copy: `record` updates the values in place
+        write_json(self.at_path, self.at)
+        if keep_from is not None:
+            for c in self.best.values():
+                older = [s for s in c.all_steps() if s <= keep_from]
+                if older:
+                    c.keep_from(max(older))
 
     @property
     def saved(self):

@@ -121,3 +121,28 @@ def test_resume_from_another_build_names_the_versions(runs, tmp_path, capsys):
     assert len(err) == 1 and "does not fit the train state of this build (other leaves)" in err[0], err
     assert "mujoco-mjx 0.0.1 -> " in err[0] and "start a new run" in err[0]
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == before
+
+
+def test_resume_forgets_the_lost_timeline(runs, tmp_path):
+    """A process killed after an evaluation but before the next full checkpoint leaves a
+    selection, policies/ and best_*/ from evaluations the resume will redo. The resume goes on
+    from the selection as of its checkpoint: what the lost timeline selected is forgotten."""
+    import shutil
+
+    straight, _ = runs
+    run = tmp_path / "killed"
+    shutil.copytree(straight, run)
+    ck = Checkpointer(run / "checkpoints", keep=None)
+    *_, resume_at, lost = ck.all_steps()
+    ck.drop_after(resume_at)  # as if killed before the last checkpoint was written
+    sel = json.loads((run / "selection.json").read_text())
+    sel["oracle"].update(value=1e9, env_steps=lost)  # what the lost timeline had selected
+    (run / "selection.json").write_text(json.dumps(sel))
+    cli("--resume", str(run), "--quiet")
+    evals = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
+    evals = [r for r in evals if "eval/return" in r]
+    sel = json.loads((run / "selection.json").read_text())
+    assert len({r["env_steps"] for r in evals}) == len(evals) and evals[-1]["env_steps"] == lost
+    assert sel["oracle"]["value"] == max(r["eval/return"] for r in evals)
+    assert Checkpointer(run / "best_oracle", keep=None).latest_step() == sel["oracle"]["env_steps"]
+    assert Checkpointer(run / "policies", keep=None).all_steps() == [r["env_steps"] for r in evals]
