@@ -115,6 +115,10 @@ class Config:
                                          why=f"the compiled alpha loss holds it as a constant; {_SEPARATE}")
     bootstrap_terminal: bool = _f(
         False, "if true, bootstrap through terminations (the reference code's done=0)", static=True)
+    train_terminate: bool = _f(
+        True, "false: the training envs of ant / humanoid run on when the body is unhealthy (brax then "
+        "pays the healthy reward only while healthy), a shaping for SAC experts; evaluation, selection "
+        "and demos always use the task's terminating env", static=True)
     # --- imitation algorithm ----------------------------------------------------------------
     algo: str = _f("tdil", "tdil (variants below) | bc | gail | pwil (baselines, tdil_jax/baselines/)",
                    static=True)

@@ -62,9 +62,11 @@ def reduce_chunk_metrics(ms: dict, infos) -> dict:
 
 
 def make_base(cfg, env=None):
-    """Static pieces shared by every trainer: env, batched env, SAC."""
+    """Static pieces shared by every trainer: env (the task's: evaluation), batched env
+    (training; without unhealthy termination under `train_terminate=false`), SAC."""
     env = make_env(cfg.env) if env is None else env
-    benv = BatchedEnv(env, cfg.num_envs, cfg.episode_length)
+    train_env = env if cfg.train_terminate else make_env(cfg.env, terminate=False)
+    benv = BatchedEnv(train_env, cfg.num_envs, cfg.episode_length)
     sac = SAC(cfg, benv.obs_size, benv.action_size)
     return env, benv, sac
 

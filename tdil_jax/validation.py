@@ -78,6 +78,10 @@ def validate(c) -> None:
     from tdil_jax.envs import KNOWN_ENVS  # local import: envs imports nothing from here
 
     need(c.env in KNOWN_ENVS, "env", f"unknown environment; known: {', '.join(KNOWN_ENVS)}")
+    from tdil_jax.envs import TERMINATING_ENVS
+
+    need(c.train_terminate or c.env in TERMINATING_ENVS, "train_terminate",
+         f"{c.env} has no unhealthy termination to switch off; false applies to {', '.join(TERMINATING_ENVS)}")
 
 
 def _validate_protocols(c, need) -> None:

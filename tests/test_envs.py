@@ -73,3 +73,20 @@ def test_hopper_auto_reset_keeps_true_next_obs():
     np.testing.assert_allclose(tr2.next_obs, ref.next_obs, rtol=1e-5, atol=1e-6)
     assert not np.allclose(tr2.next_obs, s2.obs)
     assert np.all(np.asarray(s2.t) == 0)
+
+
+def test_train_terminate_false_trains_on_a_non_terminating_env_and_evaluates_on_the_task():
+    """`train_terminate=false` (an expert's shaping for ant / humanoid): the batched training
+    env runs on when the body is unhealthy, the evaluation env is the task's; refused for an
+    env without unhealthy termination."""
+    from tdil_jax.config import ConfigError, make_config
+    from tdil_jax.trainer import make_base
+
+    env, benv, _ = make_base(make_config("ant", {"train_terminate": False, "num_envs": 2}))
+    assert env._terminate_when_unhealthy and not benv.env._terminate_when_unhealthy
+    _, same, _ = make_base(make_config("ant", {"num_envs": 2}), env)
+    assert same.env is env
+    with pytest.raises(ConfigError, match="train_terminate.*hopper has no unhealthy termination"):
+        make_config("hopper", {"train_terminate": False})
+    with pytest.raises(UnknownEnvError, match="no unhealthy termination"):
+        make_env("halfcheetah", terminate=False)

@@ -22,6 +22,9 @@ MJX_ENVS: dict[str, dict[str, Any]] = {
     "ant": {"terminate_when_unhealthy": True},
     "humanoid": {"terminate_when_unhealthy": True},
 }
+# the tasks whose episodes end when the body is unhealthy (`Config.train_terminate` can switch
+# it off for training)
+TERMINATING_ENVS: tuple[str, ...] = tuple(n for n, kw in MJX_ENVS.items() if kw.get("terminate_when_unhealthy"))
 # environments of this package's own, built by a factory (no settings)
 OWN_ENVS: dict[str, Callable[[], Any]] = {"door": door.AdroitDoor}
 PROBE_ENVS: dict[str, Callable[[], Any]] = {
@@ -47,10 +50,14 @@ def env_kwargs(name: str) -> dict[str, Any]:
 RESET_NOISE_ENVS: tuple[str, ...] = (*MJX_ENVS, "point")
 
 
-def make_env(name: str, reset_noise_scale: float | None = None):
+def make_env(name: str, reset_noise_scale: float | None = None, terminate: bool = True):
     """Builds the environment `name` with the reference settings; `reset_noise_scale` replaces
-    the env's own reset noise (only for RESET_NOISE_ENVS; the `reset_noise` protocol)."""
+    the env's own reset noise (only for RESET_NOISE_ENVS; the `reset_noise` protocol);
+    `terminate=False` keeps a TERMINATING_ENVS episode going when the body is unhealthy."""
     _check(name)
+    if not terminate and name not in TERMINATING_ENVS:
+        raise UnknownEnvError(f"environment {name!r} has no unhealthy termination to switch off "
+                              f"(those that have: {', '.join(TERMINATING_ENVS)})")
     noise = {} if reset_noise_scale is None else {"reset_noise_scale": float(reset_noise_scale)}
     if noise and name not in RESET_NOISE_ENVS:
         raise UnknownEnvError(f"environment {name!r} has no reset-noise scale; the reset_noise protocol "
@@ -61,7 +68,8 @@ def make_env(name: str, reset_noise_scale: float | None = None):
         return OWN_ENVS[name]()
     from brax import envs as brax_envs
 
-    return brax_envs.get_environment(name, backend="mjx", **MJX_ENVS[name], **noise)
+    kwargs = {**MJX_ENVS[name], **({} if terminate else {"terminate_when_unhealthy": False})}
+    return brax_envs.get_environment(name, backend="mjx", **kwargs, **noise)
 
 
 def _check(name: str) -> None:
@@ -70,4 +78,4 @@ def _check(name: str) -> None:
 
 
 __all__ = ["BatchedEnv", "EnvState", "EnvUnavailableError", "KNOWN_ENVS", "RESET_NOISE_ENVS", "UnknownEnvError",
-           "env_kwargs", "make_env"]
+           "env_kwargs", "make_env", "TERMINATING_ENVS"]
