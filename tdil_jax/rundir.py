@@ -112,13 +112,9 @@ class Checkpoints:
             ck.prune(self.runs.trainer.cfg.keep_checkpoints)
 
     def oldest_kept(self, steps: int) -> Optional[int]:
-        """The oldest step every run still holds once the checkpoint at `steps` is saved and
-        pruned (None: every checkpoint is kept)."""
-        keep = self.runs.trainer.cfg.keep_checkpoints
-        if keep is None:
-            return None
+        """The oldest step every run still holds once the checkpoint at `steps` is saved and pruned."""
         have = sorted(set.intersection(*(set(c.all_steps()) for c in self.ckpts)) | {steps})
-        return have[-keep] if len(have) >= keep else have[0]
+        return have[-min(self.runs.trainer.cfg.keep_checkpoints, len(have))]
 
     def intact(self) -> str:
         """Where a resume would start from, for an error message."""
