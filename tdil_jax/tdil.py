@@ -33,6 +33,10 @@ from tdil_jax.sac import adam, grad_step
 from tdil_jax.trainer import Trainer, TrainState, UpdateCarry, build_trainer, make_base
 from tdil_jax.types import ExpertData, Transition, expert_batch, expert_data, expert_indices, sample_expert  # noqa: F401
 
+# (s', s^e) pairs per block of the amortised relabel: at a 128-wide D that is 128 MiB of fp32
+# activations per hidden layer and run (bench/relabel_memory.py measured the peak and the speed)
+RELABEL_PAIRS = 1 << 18
+
 
 @struct.dataclass
 class TDILState:
@@ -143,25 +147,34 @@ class TDIL:
         params, opt, _, m = grad_step(loss, t.gail_params, t.gail_opt_state, self.gail_opt)
         return t.replace(gail_params=params, gail_opt_state=opt), m
 
-    def relabel(self, t: TDILState, buf, hp=None, block: int = 4096):
-        """Amortised relabelling: every filled buffer slot's and every demo transition's R_TDIL
-        from the current D_hat. The buffer goes in blocks of `block` rows, only as many blocks
-        as are filled (a while loop), so an early, mostly empty buffer costs little."""
-        next_obs = buf.data.next_obs
+    def relabel_block(self, n_expert: int) -> int:
+        """Rows per relabel block: RELABEL_PAIRS (s', s^e_j) pairs, so the block's hidden
+        activations stay ~RELABEL_PAIRS x width x 4 bytes per layer whatever the demo's size."""
+        return max(1, RELABEL_PAIRS // max(1, n_expert))
+
+    def blocked_reward(self, t: TDILState, next_obs, hp=None, filled=None, block=None):
+        """R_TDIL of the first `filled` rows of `next_obs` (default: all; zeros after), computed
+        `block` rows at a time (default `relabel_block`) in a loop over the filled blocks only, so
+        the peak memory is one block's and an early, mostly empty buffer costs little."""
         cap, d = next_obs.shape
-        bs = min(block, cap)
+        bs = min(block or self.relabel_block(t.expert.next_obs.shape[0]), cap)
         nb = -(-cap // bs)
         padded = jnp.concatenate([next_obs, jnp.zeros((nb * bs - cap, d), next_obs.dtype)])
-        rewards = jnp.concatenate([buf.data.reward, jnp.zeros((nb * bs - cap,), buf.data.reward.dtype)])
+        filled = cap if filled is None else filled
 
         def body(i, r):
             xb = jax.lax.dynamic_slice_in_dim(padded, i * bs, bs)
             return jax.lax.dynamic_update_slice_in_dim(r, self.tdil_reward(t, xb, hp), i * bs, 0)
 
-        rewards = jax.lax.fori_loop(0, (buf.size + bs - 1) // bs, body, rewards)[:cap]
-        rewards = jnp.where(jnp.arange(cap) < buf.size, rewards, 0.0)
-        buf = buf.replace(data=buf.data.replace(reward=rewards))
-        return t.replace(expert_reward=self.tdil_reward(t, t.expert.next_obs, hp)), buf
+        rewards = jax.lax.fori_loop(0, (filled + bs - 1) // bs, body, jnp.zeros((nb * bs,), jnp.float32))
+        return jnp.where(jnp.arange(cap) < filled, rewards[:cap], 0.0)
+
+    def relabel(self, t: TDILState, buf, hp=None, block=None):
+        """Amortised relabelling: every filled buffer slot's and every demo transition's R_TDIL
+        from the current D_hat, in blocks (`blocked_reward`)."""
+        rewards = self.blocked_reward(t, buf.data.next_obs, hp, buf.size, block)
+        buf = buf.replace(data=buf.data.replace(reward=rewards.astype(buf.data.reward.dtype)))
+        return t.replace(expert_reward=self.blocked_reward(t, t.expert.next_obs, hp, block=block)), buf
 
     def score(self, score_params, next_obs):
         """Sum_j D(s', s^e_j) per row: the blind-selection score of docs/DESIGN.md §8 (multi-step:

@@ -55,6 +55,21 @@ def test_relabel_covers_the_filled_part_only(pair):
     assert np.all(r[37:] == 0)
 
 
+def test_relabel_blocks_bound_the_pairs_and_do_not_change_the_rewards(pair):
+    """Any block size gives the same rewards; the default block holds RELABEL_PAIRS pairs,
+    so a long demo gets short blocks (the peak memory of a relabel is one block's)."""
+    from tdil_jax.tdil import RELABEL_PAIRS
+    cfg, tr, s, _ = pair[1]
+    tdil = TDIL(cfg, tr.sac.obs_size, tr.sac.action_size)
+    assert tdil.relabel_block(1000) == RELABEL_PAIRS // 1000 and tdil.relabel_block(10 ** 9) == 1
+    x = s.buffer.data.next_obs[:50]
+    want = np.asarray(tdil.tdil_reward(s.extra, x))
+    f = jax.jit(tdil.blocked_reward, static_argnames="block")
+    for block in (1, 7, 64):
+        np.testing.assert_allclose(f(s.extra, x, None, 43, block=block), np.where(np.arange(50) < 43, want, 0),
+                                   rtol=1e-5, atol=1e-6)
+
+
 def _relabel_conds(closed):
     """The `cond` equations anywhere in a jaxpr whose branch runs a while loop: TDIL's
     relabel (a fori loop over the buffer's filled blocks) under its every-K-iterations cond."""
