@@ -3,7 +3,7 @@
 For each block size: XLA's own accounting of the compiled training chunk's temporary memory
 (`memory_analysis().temp_size_in_bytes`, the peak a run needs beside its state; no run
 needed, so not disturbed by other jobs) for 1 and 2 runs in one program, and the median wall
-time of one relabel of a full buffer plus the demo, the block sizes interleaved so a shared
+time of one relabel of a full buffer (`--time-rows`) plus the demo, the block sizes interleaved so a shared
 machine's load falls on all alike. `default` is tdil_jax.tdil.TDIL.relabel_block (RELABEL_PAIRS
 pairs per block); 4096 rows was the fixed block before. Writes OUT/relabel_memory.json.
 
@@ -14,6 +14,7 @@ pairs per block); 4096 rows was the fixed block before. Writes OUT/relabel_memor
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import statistics
 import sys
@@ -49,9 +50,9 @@ def chunk_temp_gib(cfg, env, demo, block: int, runs: int) -> float:
         TDIL.relabel = tdil_relabel
 
 
-def relabel_timer(cfg, env, demo, block: int):
-    """A function timing one relabel of a full buffer (random states near the demo's)."""
-    tr = make_tdil_trainer(cfg, demo, env)
+def relabel_timer(cfg, env, demo, block: int, rows: int):
+    """A function timing one relabel of a full `rows`-row buffer (random states near the demo's)."""
+    tr = make_tdil_trainer(dataclasses.replace(cfg, buffer_size=rows), demo, env)
     tdil = TDIL(cfg, tr.sac.obs_size, tr.sac.action_size)
     s = tr.init(jax.random.PRNGKey(0))
     cap = s.buffer.data.next_obs.shape[0]
@@ -76,7 +77,9 @@ def main() -> None:
     p.add_argument("--gpu-preset", action="store_true", help="the env's GPU preset (default: --cpu)")
     p.add_argument("--blocks", default="default,1024,4096", help="rows per block; 'default' = relabel_block")
     p.add_argument("--runs", default="1,2", help="runs per program for the memory figure")
-    p.add_argument("--reps", type=int, default=5)
+    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--time-rows", type=int, default=20_000,
+                   help="buffer rows of the timed relabel (the preset's whole buffer takes minutes on a CPU)")
     args = p.parse_args()
     cfg = make_config(args.env, {}, cpu=not args.gpu_preset)
     env, demo = load_for(cfg)
@@ -90,7 +93,7 @@ def main() -> None:
         for r in runs:
             memory[f"{b}x{r}"] = gib = chunk_temp_gib(cfg, env, demo, b, r)
             print(f"block {b} rows, {r} run(s): chunk temp {gib:.2f} GiB", flush=True)
-    timers = {b: relabel_timer(cfg, env, demo, b) for b in blocks}
+    timers = {b: relabel_timer(cfg, env, demo, b, args.time_rows) for b in blocks}
     ref = timers[blocks[-1]][1]
     max_rel_diff = {b: float(jnp.max(jnp.abs(r - ref) / (jnp.abs(ref) + 1e-6))) for b, (_, r) in timers.items()}
     times = {b: [] for b in blocks}
@@ -99,7 +102,7 @@ def main() -> None:
             times[b].append(timers[b][0]())
     median = {b: statistics.median(ts) for b, ts in times.items()}
     for b in blocks:
-        print(f"block {b} rows: relabel of {cfg.buffer_size:,} + {n_expert} rows {median[b]:.3f} s "
+        print(f"block {b} rows: relabel of {args.time_rows:,} + {n_expert} rows {median[b]:.3f} s "
               f"(median of {args.reps}); max rel. diff to block {blocks[-1]}: {max_rel_diff[b]:.1e}", flush=True)
     rec = {
         "card": os.environ.get("TDIL_CARD") or jax.devices()[0].device_kind,
@@ -108,7 +111,7 @@ def main() -> None:
         "versions": package_versions(),
         "env": args.env, "preset": "gpu" if args.gpu_preset else "cpu",
         "reward_path": cfg.reward_path, "disc_hidden_sizes": list(cfg.disc_hidden_sizes),
-        "buffer_size": cfg.buffer_size, "demo_states": n_expert, "relabel_pairs": RELABEL_PAIRS,
+        "buffer_size": cfg.buffer_size, "timed_buffer_rows": args.time_rows, "demo_states": n_expert, "relabel_pairs": RELABEL_PAIRS,
         "default_block_rows": default,
         "chunk_temp_gib": memory,
         "relabel_s_median": {str(b): v for b, v in median.items()},
