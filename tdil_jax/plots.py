@@ -233,11 +233,11 @@ def plot_bands(
     *,
     by: str | None = None,
     x: str = "env_steps",
-    y: str = "eval/normalized_return",
+    y: str | Sequence[str] = "eval/normalized_return",
     title: str | None = None,
     reference: float | None = None,
 ) -> pathlib.Path:
-    """One mean curve with a ± std band over seeds per value of ``by``, on one axis.
+    """One mean curve with a ± std band over seeds per value of ``by``; one panel per metric.
 
     The curves are those of :func:`band_curves`; use it for a sweep's settings, e.g.
     ``plot_bands(read_jsonl(out / "metrics.jsonl"), out / "bands.png", by="sweep/beta")``.
@@ -247,7 +247,8 @@ def plot_bands(
       out_png: output path; its directory is created if needed.
       by: key of the grouping column (the legend shows its last ``/`` part), or ``None``.
       x: key of the x axis.
-      y: key of the metric.
+      y: key of the metric, or several (e.g. the nominal return and each robust protocol's),
+        each in a panel of its own with a shared y axis; a metric no row holds gets no panel.
       title: optional figure title.
       reference: value drawn as a dashed horizontal line labelled "demo".
 
@@ -255,33 +256,39 @@ def plot_bands(
       The path of the PNG, written atomically.
 
     Raises:
-      ValueError: if no row has both ``x`` and ``y``.
+      ValueError: if no row has ``x`` and any ``y``.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     rows = list(rows)
-    bands = band_curves(rows, by=by, x=x, y=y)
-    if not bands:
+    ys = [y] if isinstance(y, str) else list(y)
+    panels = [(k, b) for k in ys if (b := band_curves(rows, by=by, x=x, y=k))]
+    if not panels:
         have = sorted({k for r in rows for k in r})
-        raise ValueError(f"no rows with {x!r} and {y!r}; keys present: {have}")
+        raise ValueError(f"no rows with {x!r} and {' or '.join(map(repr, ys))}; keys present: {have}")
     name = None if by is None else by.split("/")[-1]
-    fig = Figure(figsize=(7.0, 3.8), layout="constrained")
+    n = len(panels)
+    fig = Figure(figsize=(7.0 if n == 1 else 4.6 * n, 3.8), layout="constrained")
     FigureCanvasAgg(fig)
-    ax = fig.subplots()
-    for i, (value, (xs, mu, sd, n)) in enumerate(bands.items()):
-        color = f"C{i % 10}"
-        shown = format_value(value) if _finite(value) is not None else str(value)
-        label = f"{name}={shown}" if name is not None else "runs"
-        ax.fill_between(xs, mu - sd, mu + sd, color=color, alpha=0.2, lw=0)
-        ax.plot(xs, mu, color=color, lw=2.0, marker="." if xs.size < 30 else None,
-                label=f"{label} ({n} seed{'s' if n != 1 else ''})")
-    if reference is not None:
-        ax.axhline(float(reference), color="tab:red", ls="--", lw=1.2, label="demo")
-    ax.set_xlabel(x)
-    ax.set_ylabel(f"{y} (mean ± std over seeds)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
+    axes = fig.subplots(1, n, sharey=True, squeeze=False)[0]
+    values = sorted({v for _, b in panels for v in b}, key=_sort_key)   # one colour per value in all panels
+    for ax, (key, bands) in zip(axes, panels):
+        for value, (xs, mu, sd, k) in bands.items():
+            color = f"C{values.index(value) % 10}"
+            shown = format_value(value) if _finite(value) is not None else str(value)
+            label = f"{name}={shown}" if name is not None else "runs"
+            ax.fill_between(xs, mu - sd, mu + sd, color=color, alpha=0.2, lw=0)
+            ax.plot(xs, mu, color=color, lw=2.0, marker="." if xs.size < 30 else None,
+                    label=f"{label} ({k} seed{'s' if k != 1 else ''})")
+        if reference is not None:
+            ax.axhline(float(reference), color="tab:red", ls="--", lw=1.2, label="demo")
+        ax.set_xlabel(x)
+        ax.grid(alpha=0.3)
+        if n > 1:
+            ax.set_title(_series_name(key) if key.startswith("eval/") else key, fontsize="medium")
+    axes[0].set_ylabel(f"{ys[0] if n == 1 else ys[0].split('/')[-1]} (mean ± std over seeds)")
+    axes[0].legend(loc="best", fontsize="small")
     if title:
         fig.suptitle(title)
     return _save_png(fig, out_png)

@@ -178,7 +178,8 @@ def render(table_dir, name: Optional[str] = None, spec: Optional[Table] = None) 
 
 
 def plot(table_dir, name: Optional[str] = None) -> list[Path]:
-    """curves_<env>.png: the normalised-return curve of each column, mean ± std over seeds."""
+    """curves_<env>.png: the normalised-return curve of each column, mean ± std over seeds, in a
+    panel beside each robust protocol's (the same evaluations under that perturbation)."""
     from tdil_jax.plots import plot_bands
 
     table_dir = Path(table_dir)
@@ -186,13 +187,15 @@ def plot(table_dir, name: Optional[str] = None) -> list[Path]:
     spec = table_spec(name or table_dir.name, cells)
     written = []
     for env in sorted(cells):
-        rows = []
+        rows, protocols = [], {}
         for col in spec.columns:
             c = cells[env].get((col.program, col.value))
             if c is not None:
                 rows += [{**r, "column": col.header} for r in c.rows if "eval/normalized_return" in r]
+                protocols.update(dict.fromkeys(c.protocols()))
         if rows:
-            written.append(plot_bands(rows, table_dir / f"curves_{env}.png", by="column",
+            keys = ["eval/normalized_return", *(f"eval/{p}/normalized_return" for p in protocols)]
+            written.append(plot_bands(rows, table_dir / f"curves_{env}.png", by="column", y=keys,
                                       title=f"{env}: {spec.title}", reference=1.0))
     return written
 

@@ -96,3 +96,18 @@ def test_plot_bands_png(tmp_path):
     with pytest.raises(ValueError, match="no rows with 'env_steps' and 'absent'"):
         pl.plot_bands(_sweep_rows(), tmp_path / "x.png", by="sweep/beta", y="absent")
     assert not (tmp_path / "x.png").exists()
+
+
+def test_plot_bands_one_panel_per_metric(tmp_path):
+    """Several metrics (the nominal return and a protocol's): one panel each, side by side; a
+    metric no row holds gets no panel; none at all is refused."""
+    from matplotlib.image import imread
+
+    rows = [{**r, "eval/random_start_20/normalized_return": r["eval/normalized_return"] / 2}
+            for r in _sweep_rows() if "eval/normalized_return" in r]
+    one = imread(pl.plot_bands(rows, tmp_path / "one.png", by="sweep/beta"))
+    two = imread(pl.plot_bands(rows, tmp_path / "two.png", by="sweep/beta",
+                               y=["eval/normalized_return", "eval/random_start_20/normalized_return", "absent"]))
+    assert two.shape[1] > 1.2 * one.shape[1] and two.shape[0] == one.shape[0]
+    with pytest.raises(ValueError, match="no rows with 'env_steps' and 'absent' or 'gone'"):
+        pl.plot_bands(rows, tmp_path / "x.png", y=["absent", "gone"])

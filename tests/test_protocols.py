@@ -105,6 +105,14 @@ def test_results_table_and_report_have_a_column_per_protocol(tmp_path):
     assert header == "| env | method | nominal | random_start_20 | reset_noise_0.05 |"
     line = next(l for l in robust.splitlines() if l.startswith("| point"))
     assert line.split(" | ")[3] == "0.850 ± 0.250"    # oracle models (s=20) under random_start_20: 0.6, 1.1
+    # the report's curves: a panel for the nominal return and one beside it per protocol
+    from matplotlib.image import imread
+    norm = [{**r, **{k.replace("/return", "/normalized_return"): v / 100 for k, v in r.items() if k.endswith("/return")}}
+            for r in ev]
+    (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in norm))
+    (png,) = report.plot(tmp_path / "mine")
+    img = imread(png)
+    assert img.shape[1] > 3 * img.shape[0]   # three panels side by side (one alone: 7 x 3.8 in)
 
 
 def test_cli_run_summary_evaluate_and_refusals(tmp_path, point_demo_path, capsys):
