@@ -1,6 +1,6 @@
 """Per-seed evaluations of several runs at the env steps they all reached (a markdown table).
 
-    python bench/equal_steps.py bc=runs/hc_bc tdil+bc=runs/hc_tdil --every 20000 --out table.md
+    python bench/equal_steps.py bc=runs/hc_bc tdil+bc=runs/hc_tdil --every 20000 --out table.md --png curves.png
 
 Each NAME=RUN_DIR is a `python -m tdil_jax.train` directory (one run or `--seeds`/`--sweep`
 runs, whose rows carry the run's index as `seed`, and `sweep/<field>`; its results.json maps
@@ -98,6 +98,9 @@ def main(argv=None) -> int:
                    "return, nominal and under each protocol the first directory evaluated)")
     p.add_argument("--every", type=int, default=0, help="show only about every N env steps (and the last)")
     p.add_argument("--out", default=None, help="also write the tables here")
+    p.add_argument("--png", default=None, help="also draw the same metrics' curves (mean ± std over "
+                   "each name's seeds, a panel per metric) into this PNG")
+    p.add_argument("--title", default=None, help="the PNG's title (default: the names)")
     a = p.parse_args(argv)
     named = []
     for spec in a.runs:
@@ -110,6 +113,13 @@ def main(argv=None) -> int:
     print(text, end="")
     if a.out:
         Path(a.out).write_text(text)
+    if a.png:
+        from tdil_jax.plots import plot_bands
+
+        rows = [{**r, "column": name, "seed": seeds.get(r.get("seed", 0), r.get("seed", 0))}
+                for name, rs, seeds in named for r in rs if any(k in r for k in keys)]
+        plot_bands(rows, a.png, by="column", y=[k for k in keys if k], reference=1.0,
+                   title=a.title or " vs ".join(dict.fromkeys(n for n, _, _ in named)))
     return 0
 
 

@@ -26,8 +26,9 @@ def test_joins_seeds_of_two_programs_at_common_steps(tmp_path, capsys):
     a = _run_dir(tmp_path / "a", [0, 1], {10: [0.1, 0.2], 20: [0.3, 0.4]})
     b = _run_dir(tmp_path / "b", [2], {10: [0.5], 20: [0.6], 30: [0.9]})
     c = _run_dir(tmp_path / "c", [0, 1, 2], {20: [0.0, 0.0, 0.3], 30: [1.0, 1.0, 1.0]})
-    equal_steps.main([f"x={a}", f"x={b}", f"y={c}"])
+    equal_steps.main([f"x={a}", f"x={b}", f"y={c}", "--png", str(tmp_path / "c.png")])
     out = capsys.readouterr().out
+    assert (tmp_path / "c.png").stat().st_size > 1000
     assert "| 20 | 0.30, 0.40, 0.60 | 0.00, 0.00, 0.30 |" in out     # the seeds joined; only step 20 is common
     assert "| 10 |" not in out and "| 30 |" not in out
     assert "| **20, mean ± std** | 0.433 ± 0.125 | 0.100 ± 0.141 |" in out
