@@ -138,8 +138,9 @@ def is_mjx_task(env: str) -> bool:
 
 
 def cpu_note(cfg: Config, obs_size: int, action_size: int, expert_next_obs, *, cpu_preset: bool = False,
-             backend: str | None = None) -> str | None:
-    """The one-line CPU note, or None on an accelerator or for the cheap test envs."""
+             backend: str | None = None, resumed: bool = False) -> str | None:
+    """The one-line CPU note, or None on an accelerator or for the cheap test envs. `resumed`: the
+    estimate is of the whole run, of which the resume does what is left, and the note says so."""
     if (backend or jax.default_backend()) != "cpu" or not is_mjx_task(cfg.env):
         return None
     if cfg.env in PHYSICS_BOUND:
@@ -151,6 +152,10 @@ def cpu_note(cfg: Config, obs_size: int, action_size: int, expert_next_obs, *, c
     est = estimate_seconds(cfg, obs_size, action_size, n, rates)
     look = f"python -m tdil_jax.train --env {cfg.env} --cpu --steps {SHORT_LOOK_STEPS}"
     what = "the --cpu preset" if cpu_preset else "these settings"
+    if resumed:
+        return (f"note: no GPU here, this is a CPU run: the whole run of {cfg.total_env_steps:,} env steps at {what} "
+                f"takes about {fmt_duration(est)} on this machine from its start (cost model, compile excluded), "
+                f"and this resume does what is left; the progress bar's ETA is measured. Carrying on.")
     return (f"note: no GPU here, this is a CPU run: {cfg.total_env_steps:,} env steps at {what} would take "
             f"about {fmt_duration(est)} on this machine (cost model, compile excluded; the progress bar's ETA "
             f"is measured); for a short look that ends in about 10 minutes on 2 cores: {look}. Carrying on.")

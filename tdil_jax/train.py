@@ -54,11 +54,12 @@ def cpu_reward_path(cfg, env_and_demo, explicit: dict):
     return dataclasses.replace(cfg, reward_path=path)
 
 
-def print_cpu_note(cfg, env_and_demo, cpu_preset: bool = False) -> None:
+def print_cpu_note(cfg, env_and_demo, cpu_preset: bool = False, resumed: bool = False) -> None:
     """On a machine without an accelerator, one line: how long this run would take here, and
     the flags of a short look (tdil_jax.cpu_note)."""
     demo = env_and_demo[1]
-    note = cpu_note.cpu_note(cfg, demo.obs_size, demo.action_size, demo.next_obs, cpu_preset=cpu_preset)
+    note = cpu_note.cpu_note(cfg, demo.obs_size, demo.action_size, demo.next_obs, cpu_preset=cpu_preset,
+                             resumed=resumed)
     if note:
         print(note, file=sys.stderr, flush=True)
 
@@ -151,7 +152,7 @@ def _main(args) -> int:
     path = f", reward path {cfg.reward_path}" if algorithms.get(cfg.algo).reward_path else ""
     print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {cfg.total_env_steps:,} env steps, "
           f"{cfg.num_envs} envs{path} -> {out}", file=sys.stderr)
-    print_cpu_note(cfg, env_and_demo, cfg.preset.startswith("cpu"))
+    print_cpu_note(cfg, env_and_demo, cfg.preset.startswith("cpu"), resumed=bool(args.resume))
     res, s = run_tdil(cfg, out, quiet=args.quiet, resume=bool(args.resume), env_and_demo=env_and_demo,
                       deadline_s=cli.time_limit(args))
     def fmt(v):
@@ -199,7 +200,7 @@ def _main_sweep(args) -> int:
     values = "" if parsed is None else f" x {parsed[0]}=" + ",".join(results.format_value(v) for v in parsed[1])
     print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {n_runs} runs ({seeds} seeds{values}) in one "
           f"program, {cfg.total_env_steps:,} env steps each -> {out}", file=sys.stderr)
-    print_cpu_note(cfg, env_and_demo, cfg.preset.startswith("cpu"))
+    print_cpu_note(cfg, env_and_demo, cfg.preset.startswith("cpu"), resumed=bool(args.resume))
     sweep.run_sweep(cfg, out, seeds=seeds, sweep=parsed, quiet=args.quiet, env_and_demo=env_and_demo,
                     resume=bool(args.resume), deadline_s=cli.time_limit(args))
     return 0

@@ -42,6 +42,8 @@ def test_note_only_for_mjx_tasks_on_cpu():
     assert "\n" not in note and "CPU run" in note
     assert f"--cpu --steps {cpu_note.SHORT_LOOK_STEPS}" in note
     assert any(u in note for u in (" min", " h ", " days", " s "))
+    resumed = cpu_note.cpu_note(make_config("hopper"), 11, 3, EXPERT, resumed=True)
+    assert "\n" not in resumed and "whole run" in resumed and "what is left" in resumed
 
 
 def test_physics_bound_env_gets_no_learning_estimate():
