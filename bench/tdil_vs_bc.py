@@ -3,6 +3,8 @@ steps, a second program) on one task, nominal and robust evaluation, one JSON (i
 
     python bench/tdil_vs_bc.py --out OUT --env hopper --seeds 3 --steps 102400 \
         --sweep q_norm=0,2.5 --tdil-time-limit 330 --bc-time-limit 120 [--set FIELD=VALUE ...]
+    python bench/tdil_vs_bc.py --out OUT --env hopper --seeds 3 --steps 3000000 --config reference \
+        --no-bc --tdil-time-limit 450 --set eval_every=10000     # the authors' setting, one call
 
 Each program is `python -m tdil_jax.train` with the same --set flags (BC ignores TDIL's);
 `--time-limit` stops each cleanly after the chunk that passes it. OUT/tdil_vs_bc.json (card,
@@ -67,13 +69,18 @@ def main(argv=None) -> int:
     p.add_argument("--no-tdil", action="store_true", help="BC only (its TDIL+BC ran in another command)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     p.add_argument("--cpu", action="store_true", help="the --cpu preset under the --set flags")
+    p.add_argument("--config", default=None, metavar="NAME|FILE",
+                   help="a named config (e.g. reference: the authors' setting) instead of a preset flag")
     args = p.parse_args(argv)
     out = Path(args.out)
     runs = Path(args.runs_dir or out / "runs")
     out.mkdir(parents=True, exist_ok=True)
     sets = [a for kv in args.set for a in ("--set", kv)]
+    if args.config and args.cpu:
+        p.error("--config and --cpu: pass one (or --config cpu+NAME for the CPU preset under NAME)")
+    preset = ["--config", args.config] if args.config else ["--cpu"] if args.cpu else ["--gpu-preset"]
     base = [sys.executable, "-m", "tdil_jax.train", "--env", args.env, "--seeds", str(args.seeds),
-            "--steps", str(args.steps), "--quiet", *(["--cpu"] if args.cpu else ["--gpu-preset"]), *sets]
+            "--steps", str(args.steps), "--quiet", *preset, *sets]
     programs = {} if args.no_tdil else {
         "tdil+bc": [*base, *(["--sweep", args.sweep] if args.sweep else []), "--out", str(runs / "tdil"),
                     *(["--time-limit", str(args.tdil_time_limit)] if args.tdil_time_limit else [])]}
