@@ -4,7 +4,9 @@
 
 Reads OUT/<table>/<env>/<program>/results.json (and metrics.jsonl) of each program of
 `tdil_jax.paper.TABLES[<table>]` (a directory of another name: one column per program and
-swept value found). A cell is the mean ± std over the seeds of a column of the return
+swept value found). A program run in parts, e.g. `--seeds 2` and later `--seed 2 --seeds 1`,
+is one column when its folder holds the parts as subfolders (<program>/<part>/results.json):
+their seeds join, and parts of different settings, lengths or demos, or a seed twice, are refused. A cell is the mean ± std over the seeds of a column of the return
 normalised by the demo's return (oracle selection, as the paper's tables; the blind table
 shows last, oracle, blind and the decrease ratio (blind − oracle) / oracle; the alpha table
 adds the transition discriminator's final accuracies on positives, easy and hard
@@ -64,13 +66,58 @@ class ReportError(ValueError):
     """The directory holds nothing to render."""
 
 
+def _program_parts(run_dir: Path) -> list[Path]:
+    """The run directories of one program: itself, or its parts (subfolders with a results.json,
+    e.g. `--seeds 2` and then `--seed 2 --seeds 1` of the same setting)."""
+    if (run_dir / "results.json").is_file():
+        return [run_dir]
+    return sorted(p for p in run_dir.iterdir() if (p / "results.json").is_file()) if run_dir.is_dir() else []
+
+
+def _load_program(run_dir: Path, parts: list[Path]) -> tuple[dict, list]:
+    """(results.json, metrics rows) of a program, its parts joined: their runs renumbered after one
+    another (rows' `seed` column likewise). The parts must be one setting (configs equal but for
+    the seed), trained equally long, on one demo, with no seed twice."""
+    res, rows, where = None, [], {}
+    for part in parts:
+        r = json.loads((part / "results.json").read_text())
+        m = read_jsonl(part / "metrics.jsonl") if (part / "metrics.jsonl").is_file() else []
+        if res is None:
+            res, rows = r, m
+        else:
+            name = lambda q: str(q.relative_to(run_dir))
+            first = name(parts[0])
+            if r.get("env_steps") != res.get("env_steps"):
+                raise ReportError(f"{str(run_dir)!r}: parts {first} and {name(part)} trained {res.get('env_steps')} and "
+                                  f"{r.get('env_steps')} env steps; --resume the shorter to the same length")
+            cfg_a, cfg_b = res.get("config", {}), r.get("config", {})
+            differ = sorted(k for k in set(cfg_a) & set(cfg_b) if k not in ("seed", "total_env_steps") and cfg_a[k] != cfg_b[k])
+            if differ:
+                raise ReportError(f"{str(run_dir)!r}: parts {first} and {name(part)} differ in {', '.join(differ)}; "
+                                  f"the parts of one column must be one setting")
+            if float(r["demo_return"]) != float(res["demo_return"]):
+                raise ReportError(f"{str(run_dir)!r}: parts {first} and {name(part)} used demos of return "
+                                  f"{res['demo_return']:.1f} and {r['demo_return']:.1f}; one column is one demo")
+            offset = 1 + max(x["run"] for x in res["runs"])
+            res = {**res, "runs": res["runs"] + [{**x, "run": x["run"] + offset} for x in r["runs"]],
+                   "seeds": (res.get("seeds") or 0) + (r.get("seeds") or 0)}
+            rows = rows + [{**x, "seed": x.get("seed", 0) + offset} for x in m]
+        for x in r["runs"]:
+            key = (x.get("value"), x.get("seed"))
+            if key in where:
+                raise ReportError(f"{str(run_dir)!r}: seed {x.get('seed')} is in parts {where[key]} and "
+                                  f"{part.name}; a column's seeds must differ")
+            where[key] = part.name
+    return res, rows
+
+
 def load_cells(table_dir) -> dict[str, dict[tuple, Cell]]:
-    """{env: {(program, swept value or None): Cell}} of every finished program under table_dir."""
+    """{env: {(program, swept value or None): Cell}} of every finished program under table_dir
+    (a program in parts is one column over all of them: `_program_parts`)."""
     out: dict[str, dict[tuple, Cell]] = {}
     for env_dir in sorted(p for p in Path(table_dir).iterdir() if p.is_dir()):
-        for run_dir in sorted(p for p in env_dir.iterdir() if (p / "results.json").is_file()):
-            res = json.loads((run_dir / "results.json").read_text())
-            rows = read_jsonl(run_dir / "metrics.jsonl") if (run_dir / "metrics.jsonl").is_file() else []
+        for run_dir in sorted(p for p in env_dir.iterdir() if _program_parts(p)):
+            res, rows = _load_program(run_dir, _program_parts(run_dir))
             info = {"env_steps": res.get("env_steps"), "seeds": res.get("seeds"), "preset": res.get("preset")}
             groups: dict = {}
             for run in res["runs"]:

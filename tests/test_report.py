@@ -3,6 +3,7 @@ Their rendering (tdil_jax.report) against a trained program's own results is in
 test_paper_alpha.py, beside the other tests of that program."""
 
 import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -56,3 +57,48 @@ def test_paper_sh_dry_run(tmp_path, capsys):
             paper.main(bad)
         assert e.value.code == 2
     assert "unknown environment 'hoper'" in capsys.readouterr().err
+
+
+def _part(d: Path, seeds, oracle, env_steps=1000, demo_return=100.0, lr=3e-4):
+    """A finished program's files, as `tdil_jax.train` writes them: runs numbered 0.., rows by run."""
+    import json
+
+    d.mkdir(parents=True)
+    runs = [{"run": i, "seed": s, "value": None, "oracle_normalized": o, "final_normalized": o,
+             "robust": {"random_start_20": {"oracle_normalized": o / 2}}} for i, (s, o) in enumerate(zip(seeds, oracle))]
+    (d / "results.json").write_text(json.dumps({
+        "runs": runs, "seeds": len(seeds), "env_steps": env_steps, "demo_return": demo_return, "preset": "cpu",
+        "config": {"seed": seeds[0], "actor_lr": lr, "total_env_steps": env_steps}}))
+    (d / "metrics.jsonl").write_text("".join(
+        json.dumps({"step": t, "env_steps": t, "seed": i, "eval/normalized_return": o * t / env_steps,
+                    "eval/random_start_20/normalized_return": o * t / env_steps / 2}) + "\n"
+        for t in (500, env_steps) for i, o in enumerate(oracle)))
+
+
+def test_report_joins_a_program_run_in_parts_and_refuses_parts_that_differ(tmp_path):
+    """Seeds 0, 1 in one program and seed 2 in a second (`--seed 2 --seeds 1`): one column of 3."""
+    import numpy as np
+
+    from tdil_jax import report
+
+    table = tmp_path / "cmp"
+    _part(table / "hopper" / "bc" / "seeds01", [0, 1], [0.9, 1.0])
+    _part(table / "hopper" / "bc" / "seed2", [2], [0.5])
+    _part(table / "hopper" / "tdil", [0, 1, 2], [0.1, 0.2, 0.3])       # one program, as before
+    cells = report.load_cells(table)["hopper"]
+    bc = cells[("bc", None)]
+    assert sorted(r["seed"] for r in bc.runs) == [0, 1, 2] and len({r["run"] for r in bc.runs}) == 3
+    assert sorted(r["seed"] for r in bc.rows if r["env_steps"] == 1000) == sorted(r["run"] for r in bc.runs)
+    text = report.render(table)
+    want = f"{np.mean([0.9, 1.0, 0.5]):.3f} ± {np.std([0.9, 1.0, 0.5]):.3f}"
+    assert f"| hopper | {want} |" in text and "3 seeds" in text and "2 seeds" not in text
+    assert f"| hopper | bc | {want} | {np.mean([0.45, 0.5, 0.25]):.3f} ±" in text   # the robust column joins too
+    assert report.plot(table)[0].stat().st_size > 1000
+    for bad, said in ((dict(seeds=[1], oracle=[0.4]), "seed 1 is in parts seed2 and seeds01"),
+                      (dict(seeds=[3], oracle=[0.4], env_steps=500), "parts seed2 and seeds01 trained 500 and 1000 env steps"),
+                      (dict(seeds=[3], oracle=[0.4], demo_return=90.0), "used demos of return"),
+                      (dict(seeds=[3], oracle=[0.4], lr=1e-3), "differ in actor_lr")):
+        shutil.rmtree(table / "hopper" / "bc" / "seed2")
+        _part(table / "hopper" / "bc" / "seed2", **bad)
+        with pytest.raises(report.ReportError, match=said):
+            report.load_cells(table)
