@@ -66,6 +66,12 @@ class ReportError(ValueError):
     """The directory holds nothing to render."""
 
 
+# config fields the parts of one column may differ in: the seed, the length (checked as env steps
+# reached instead) and the reward's compute path (the same R_TDIL: faithful = split, split_bf16
+# within 2 %; `--cpu` picks the faster on each machine, so a seed added elsewhere may differ)
+_PART_FREE = ("seed", "total_env_steps", "reward_path")
+
+
 def _program_parts(run_dir: Path) -> list[Path]:
     """The run directories of one program: itself, or its parts (subfolders with a results.json,
     e.g. `--seeds 2` and then `--seed 2 --seeds 1` of the same setting)."""
@@ -77,7 +83,7 @@ def _program_parts(run_dir: Path) -> list[Path]:
 def _load_program(run_dir: Path, parts: list[Path]) -> tuple[dict, list]:
     """(results.json, metrics rows) of a program, its parts joined: their runs renumbered after one
     another (rows' `seed` column likewise). The parts must be one setting (configs equal but for
-    the seed), trained equally long, on one demo, with no seed twice."""
+    `_PART_FREE`), trained equally long, on one demo, with no seed twice."""
     res, rows, where = None, [], {}
     for part in parts:
         r = json.loads((part / "results.json").read_text())
@@ -91,7 +97,7 @@ def _load_program(run_dir: Path, parts: list[Path]) -> tuple[dict, list]:
                 raise ReportError(f"{str(run_dir)!r}: parts {first} and {name(part)} trained {res.get('env_steps')} and "
                                   f"{r.get('env_steps')} env steps; --resume the shorter to the same length")
             cfg_a, cfg_b = res.get("config", {}), r.get("config", {})
-            differ = sorted(k for k in set(cfg_a) & set(cfg_b) if k not in ("seed", "total_env_steps") and cfg_a[k] != cfg_b[k])
+            differ = sorted(k for k in set(cfg_a) & set(cfg_b) if k not in _PART_FREE and cfg_a[k] != cfg_b[k])
             if differ:
                 raise ReportError(f"{str(run_dir)!r}: parts {first} and {name(part)} differ in {', '.join(differ)}; "
                                   f"the parts of one column must be one setting")

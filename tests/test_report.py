@@ -59,7 +59,7 @@ def test_paper_sh_dry_run(tmp_path, capsys):
     assert "unknown environment 'hoper'" in capsys.readouterr().err
 
 
-def _part(d: Path, seeds, oracle, env_steps=1000, demo_return=100.0, lr=3e-4):
+def _part(d: Path, seeds, oracle, env_steps=1000, demo_return=100.0, lr=3e-4, reward_path="split"):
     """A finished program's files, as `tdil_jax.train` writes them: runs numbered 0.., rows by run."""
     import json
 
@@ -68,7 +68,7 @@ def _part(d: Path, seeds, oracle, env_steps=1000, demo_return=100.0, lr=3e-4):
              "robust": {"random_start_20": {"oracle_normalized": o / 2}}} for i, (s, o) in enumerate(zip(seeds, oracle))]
     (d / "results.json").write_text(json.dumps({
         "runs": runs, "seeds": len(seeds), "env_steps": env_steps, "demo_return": demo_return, "preset": "cpu",
-        "config": {"seed": seeds[0], "actor_lr": lr, "total_env_steps": env_steps}}))
+        "config": {"seed": seeds[0], "actor_lr": lr, "total_env_steps": env_steps, "reward_path": reward_path}}))
     (d / "metrics.jsonl").write_text("".join(
         json.dumps({"step": t, "env_steps": t, "seed": i, "eval/normalized_return": o * t / env_steps,
                     "eval/random_start_20/normalized_return": o * t / env_steps / 2}) + "\n"
@@ -83,7 +83,7 @@ def test_report_joins_a_program_run_in_parts_and_refuses_parts_that_differ(tmp_p
 
     table = tmp_path / "cmp"
     _part(table / "hopper" / "bc" / "seeds01", [0, 1], [0.9, 1.0])
-    _part(table / "hopper" / "bc" / "seed2", [2], [0.5])
+    _part(table / "hopper" / "bc" / "seed2", [2], [0.5], reward_path="split_bf16")   # a compute path may differ
     _part(table / "hopper" / "tdil", [0, 1, 2], [0.1, 0.2, 0.3])       # one program, as before
     cells = report.load_cells(table)["hopper"]
     bc = cells[("bc", None)]
