@@ -6,7 +6,8 @@ Reads OUT/<table>/<env>/<program>/results.json (and metrics.jsonl) of each progr
 `tdil_jax.paper.TABLES[<table>]` (a directory of another name: one column per program and
 swept value found). A program run in parts, e.g. `--seeds 2` and later `--seed 2 --seeds 1`,
 is one column when its folder holds the parts as subfolders (<program>/<part>/results.json):
-their seeds join, and parts of different settings, lengths or demos, or a seed twice, are refused. A cell is the mean ± std over the seeds of a column of the return
+their seeds join, and parts of different settings, lengths or demos, or a seed twice, are
+refused. A cell is the mean ± std over the seeds of a column of the return
 normalised by the demo's return (oracle selection, as the paper's tables; the blind table
 shows last, oracle, blind and the decrease ratio (blind − oracle) / oracle; the alpha table
 adds the transition discriminator's final accuracies on positives, easy and hard
@@ -122,8 +123,11 @@ def load_cells(table_dir) -> dict[str, dict[tuple, Cell]]:
     (a program in parts is one column over all of them: `_program_parts`)."""
     out: dict[str, dict[tuple, Cell]] = {}
     for env_dir in sorted(p for p in Path(table_dir).iterdir() if p.is_dir()):
-        for run_dir in sorted(p for p in env_dir.iterdir() if _program_parts(p)):
-            res, rows = _load_program(run_dir, _program_parts(run_dir))
+        for run_dir in sorted(env_dir.iterdir()):
+            parts = _program_parts(run_dir)
+            if not parts:
+                continue
+            res, rows = _load_program(run_dir, parts)
             info = {"env_steps": res.get("env_steps"), "seeds": res.get("seeds"), "preset": res.get("preset")}
             groups: dict = {}
             for run in res["runs"]:
