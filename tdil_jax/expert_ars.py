@@ -1,0 +1,187 @@
+"""Train a linear ARS expert on the ground-truth reward and collect deterministic demos
+(tdil_jax.ars; the SAC expert is `python -m tdil_jax.expert`).
+
+    python -m tdil_jax.expert_ars --env ant --time-limit 3600 --collect 3
+    python -m tdil_jax.expert_ars --resume runs/ant-ars-seed0 --iterations 600 --collect 3
+
+Every `eval_every` iterations the policy is evaluated, checkpointed and logged; the demo comes
+from the best-evaluated policy, rolled out in the same MJX env the product trains in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from tdil_jax import cli, demos
+from tdil_jax.ars import ARS, ARS_PRESETS, ARSConfig, act, policy_params
+from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.envs import env_kwargs, make_env
+from tdil_jax.io import write_json
+from tdil_jax.logger import MetricsLogger, Progress, read_jsonl
+from tdil_jax.plots import plot_curves
+from tdil_jax.rollout import collect_episodes
+from tdil_jax.rundir import package_versions
+from tdil_jax.validation import ConfigError
+
+ALGO = "ars-expert"
+
+
+def make_config(env: str, seed: int = 0, sets: list[str] = (), iterations: int | None = None) -> ARSConfig:
+    """The env's ARS preset with `FIELD=VALUE` overrides."""
+    if env not in ARS_PRESETS:
+        raise ConfigError(f"ARS has no preset for env {env!r} (presets: {', '.join(ARS_PRESETS)}); "
+                          f"pass every setting with --set or use `python -m tdil_jax.expert`")
+    values = {**ARS_PRESETS[env], "env": env, "seed": seed}
+    fields = {f.name: f.type for f in ARSConfig.__dataclass_fields__.values()}
+    for item in sets:
+        name, sep, raw = item.partition("=")
+        if not sep or name not in fields or name in ("env", "seed"):
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of "
+                              f"{', '.join(f for f in fields if f not in ('env', 'seed'))}")
+        cast = int if fields[name] in (int, "int") else float
+        try:
+            values[name] = cast(raw)
+        except ValueError:
+            raise ConfigError(f"--set {item!r}: {raw!r} is not a{'n integer' if cast is int else ' number'}") from None
+    if iterations is not None:
+        values["iterations"] = iterations
+    return ARSConfig(**values)
+
+
+def collect_demos(env, params, cfg: ARSConfig, num: int) -> list[dict]:
+    """`num` deterministic episodes; reset keys as the SAC expert's (`tdil_jax.expert`)."""
+    root = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 0xDE30)
+    keys = [jax.random.fold_in(root, i) for i in range(num)]
+    return collect_episodes(env, act, params, keys, cfg.episode_length)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tdil_jax.expert_ars", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", default="ant", help=f"environment with an ARS preset ({', '.join(ARS_PRESETS)})")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--iterations", type=int, default=None, help="total ARS iterations (default: the config's)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override one ARSConfig field, e.g. --set num_directions=120 (repeatable)")
+    p.add_argument("--out", default=None, help="run directory (default: runs/<env>-ars-seed<seed>)")
+    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                   help="stop after the first iteration that ends this long after the start: evaluated, "
+                        "checkpointed and summarised as at the end (--resume continues it)")
+    p.add_argument("--collect", type=int, default=0, metavar="K", help="write K demo episodes at the end")
+    p.add_argument("--demo-out", default=None, help="demo path (default: <out>/demo_<env>.npz)")
+    p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    args = p.parse_args(argv)
+    cli.quiet_library_warnings()
+    return cli.main_guard(lambda: _main(args, argv), args.debug)
+
+
+def _resume_config(run: Path, iterations: int | None) -> ARSConfig:
+    f = run / "config.json"
+    if not f.is_file() or not (run / "checkpoints").is_dir():
+        raise cli.UsageError(f"--resume {str(run)!r}: not an ARS run directory (no config.json and checkpoints/)")
+    try:
+        saved = json.loads(f.read_text())
+        values = dict(saved["config"])
+    except (ValueError, KeyError, TypeError):
+        raise cli.UsageError(f"--resume {str(run)!r}: config.json is unreadable; the run cannot be resumed") from None
+    if saved.get("algo") != ALGO:
+        raise cli.UsageError(f"--resume {str(run)!r}: made by {saved.get('algo')!r}, not by this command")
+    if iterations is not None:
+        values["iterations"] = iterations
+    return ARSConfig(**values)
+
+
+def _main(args, argv) -> int:
+    if args.collect < 0:
+        raise cli.UsageError("--collect must be >= 0")
+    deadline = cli.time_limit(args)
+    if args.resume:
+        if args.set or args.out:
+            raise cli.UsageError("--resume continues a run with its own config: drop --set / --out")
+        out = Path(args.resume)
+        cfg = _resume_config(out, args.iterations)
+    else:
+        cfg = make_config(args.env, args.seed, args.set, args.iterations)
+        out = Path(args.out or f"runs/{cfg.env}-ars-seed{cfg.seed}")
+        if (out / "checkpoints").exists():
+            raise cli.UsageError(f"--out {str(out)!r} already holds a run: --resume it or pick another --out")
+    env = make_env(cfg.env)
+    obs_size = int(jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
+    ars = ARS(env, cfg, obs_size, env.action_size)
+    k_train, k_eval = jax.random.split(jax.random.PRNGKey(cfg.seed))
+    ckpt = Checkpointer(out / "checkpoints", keep=2)
+    state = ars.init(k_train)
+    done_s = 0.0
+    if args.resume:
+        state = ckpt.restore(None, state)
+        done_s = float(json.loads((out / "summary.json").read_text()).get("wall_clock_s", 0.0)) \
+            if (out / "summary.json").is_file() else 0.0
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "config.json", {"algo": ALGO, "config": cfg.to_dict(), "versions": package_versions(),
+                                         "command": " ".join(["python -m tdil_jax.expert_ars", *(argv or sys.argv[1:])])})
+    it0 = int(state.iteration)
+    print(f"expert_ars: ARS on {cfg.env}, iterations {it0} -> {cfg.iterations}, {2 * cfg.num_directions} "
+          f"episodes of {cfg.episode_length} steps each -> {out}", file=sys.stderr)
+    logger = MetricsLogger(out, keep_until=it0 if args.resume else None)
+    progress = Progress(cfg.iterations, desc=f"ars {cfg.env}", quiet=args.quiet)
+    progress.update(it0)
+    t0 = time.time()
+    row = {}
+    try:
+        while int(state.iteration) < cfg.iterations:
+            state, m = ars.step(state)
+            it = int(state.iteration)
+            row = {k: float(v) for k, v in jax.device_get(m).items()}
+            if not np.all(np.isfinite(np.asarray(state.weights))):
+                raise FloatingPointError(f"ARS weights became non-finite at iteration {it}; lower "
+                                         f"--set step_size (now {cfg.step_size}) and start again")
+            out_of_time = deadline is not None and time.time() - t0 >= deadline
+            if it % cfg.eval_every == 0 or it == cfg.iterations or out_of_time:
+                state, e = ars.evaluate(state, jax.random.fold_in(k_eval, it))
+                row.update({k: float(v) for k, v in jax.device_get(e).items()})
+                ckpt.save(it, state)
+            row.update(iteration=it, env_steps=float(state.env_steps), time_s=done_s + time.time() - t0)
+            logger.write(it, row)
+            progress.update(it, ret=row["train/return"], **({"eval": row["eval/return"]} if "eval/return" in row else {}))
+            if out_of_time:
+                break
+    finally:
+        progress.close()
+        logger.close()
+    wall = done_s + time.time() - t0
+    summary = {"env": cfg.env, "algo": ALGO, "iterations": int(state.iteration),
+               "env_steps": float(state.env_steps), "wall_clock_s": wall,
+               "best_eval_return": float(state.best_return), "final_eval_return": row.get("eval/return"),
+               "device": str(jax.devices()[0].device_kind), "config": cfg.to_dict()}
+    write_json(out / "summary.json", summary)
+    plot_curves(read_jsonl(out / "metrics.jsonl"), out / "learning_curve.png",
+                ys=("eval/return", "train/return"), title=f"ARS expert, {cfg.env}")
+    print(f"expert_ars: best eval return {summary['best_eval_return']:.1f} after {int(state.iteration)} "
+          f"iterations, {summary['env_steps']:,.0f} env steps ({wall:.0f} s)", file=sys.stderr)
+    if args.collect:
+        params = policy_params(state.best_weights, state.best_stats)
+        episodes = collect_demos(env, params, cfg, args.collect)
+        meta = {"env": cfg.env, "env_kwargs": env_kwargs(cfg.env), "episode_length": cfg.episode_length,
+                "expert_algo": "ARS V2-t linear policy (tdil_jax.expert_ars), the best-evaluated one",
+                "expert_env_steps": summary["env_steps"], "expert_eval_return": summary["best_eval_return"],
+                "expert_wall_clock_s": wall, "device": summary["device"], "config": cfg.to_dict(),
+                "versions": package_versions()}
+        npz, _ = demos.save(Path(args.demo_out or out / f"demo_{cfg.env}.npz"), episodes, meta)
+        rets = [float(np.sum(e["reward"])) for e in episodes]
+        print(f"expert_ars: wrote {len(episodes)} demo episodes to {npz} (returns "
+              f"{', '.join(f'{r:.1f}' for r in rets)})", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

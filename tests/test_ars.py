@@ -1,0 +1,129 @@
+"""The ARS expert (tdil_jax.ars, tdil_jax.expert_ars): statistics, masking after termination,
+learning on a task a linear policy solves, and the CLI's resume and collection."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tdil_jax import demos
+from tdil_jax.ars import ARS, ARSConfig, ObsStats, act, policy_params
+from tdil_jax.envs import make_env
+from tdil_jax.envs.probe import _ProbeBase
+from tdil_jax.expert_ars import main
+from tdil_jax.rollout import collect_episodes
+from tdil_jax.validation import ConfigError
+
+
+class Tracking(_ProbeBase):
+    """obs = a target t drawn in [-1, 1]^2 at reset (and kept); reward = 1 - |a - t / 2|^2.
+    The best policy is linear, a = t / 2, worth 1 per step."""
+
+    obs_dim = act_dim = 2
+
+    def reset(self, rng):
+        t = jax.random.uniform(rng, (2,), minval=-1.0, maxval=1.0)
+        return self.reset_to(t, jnp.zeros((0,)))
+
+    def reset_to(self, qpos, qvel):
+        return self._state(qpos, qvel, qpos, 0.0, 0.0)
+
+    def step(self, state, action):
+        t, qvel = state.pipeline_state
+        return self._state(t, qvel, t, 1.0 - jnp.sum((action - 0.5 * t) ** 2), 0.0)
+
+
+def test_obs_stats_merge_matches_numpy():
+    rng = np.random.default_rng(0)
+    parts = [rng.normal(3.0, 2.0, (n, 4)) for n in (1, 7, 50)]
+    s = ObsStats.zeros(4)
+    assert np.all(np.asarray(s.std()) == 1.0)   # nothing seen yet: identity normalisation
+    for x in parts:
+        s = s.merge(float(len(x)), jnp.asarray(x.sum(0)), jnp.asarray((x ** 2).sum(0)))
+    allx = np.concatenate(parts)
+    np.testing.assert_allclose(s.mean, allx.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(s.std(), allx.std(0), rtol=1e-4)
+
+
+def test_rollout_stops_counting_at_termination():
+    # probe_const: reward 1 then terminated, every episode; a 5-step horizon counts one step
+    env = make_env("probe_const")
+    cfg = ARSConfig(env="probe_const", num_directions=2, top_directions=1, episode_length=5, reward_shift=0.25)
+    ars = ARS(env, cfg, 1, 1)
+    st = ars.init(jax.random.PRNGKey(0))
+    w = jnp.zeros((3, 1, 1))
+    shifted, ret, length, (cnt, tot, _) = ars._rollout(w, policy_params(st.weights, st.stats),
+                                                      jax.random.split(jax.random.PRNGKey(1), 3))
+    np.testing.assert_allclose(ret, 1.0)
+    np.testing.assert_allclose(shifted, 0.75)
+    np.testing.assert_allclose(length, 1.0)
+    assert float(cnt) == 3.0
+
+
+@pytest.fixture(scope="module")
+def tracking():
+    cfg = ARSConfig(env="tracking", num_directions=8, top_directions=4, step_size=0.05, noise=0.05,
+                    reward_shift=0.0, episode_length=4, eval_episodes=16)
+    return ARS(Tracking(), cfg, 2, 2)
+
+
+def test_ars_learns_a_linear_task(tracking):
+    st = tracking.init(jax.random.PRNGKey(0))
+    st, e0 = tracking.evaluate(st, jax.random.PRNGKey(7))
+    for _ in range(60):
+        st, m = tracking.step(st)
+    st, e1 = tracking.evaluate(st, jax.random.PRNGKey(7))
+    # zero policy: 4 (1 - E|t/2|^2) = 4 (1 - 1/6); the best: 4
+    np.testing.assert_allclose(e0["eval/return"], 4 * (1 - 1 / 6), atol=0.15)
+    assert float(e1["eval/return"]) > 3.9, e1
+    assert int(st.iteration) == 60 and float(st.env_steps) == 60 * 16 * 4
+    # the best-evaluated policy is kept
+    assert float(st.best_return) == pytest.approx(float(e1["eval/return"]))
+
+
+def test_collected_demo_uses_the_evaluated_policy(tracking):
+    """`act` (demo collection) and the rollout inside `step` / `evaluate` are one policy."""
+    st = tracking.init(jax.random.PRNGKey(0))
+    for _ in range(5):
+        st, _ = tracking.step(st)
+    params = policy_params(st.weights, st.stats)
+    keys = jax.random.split(jax.random.PRNGKey(3), 3)
+    _, ret, _, _ = tracking._rollout(jnp.broadcast_to(st.weights, (3, 2, 2)), params, keys)
+    eps = collect_episodes(tracking.env, act, params, list(keys), 4)
+    np.testing.assert_allclose([e["reward"].sum() for e in eps], ret, rtol=1e-5)
+
+
+def test_config_is_validated():
+    with pytest.raises(ConfigError, match="top_directions"):
+        ARSConfig(num_directions=4, top_directions=8)
+    with pytest.raises(ConfigError, match="step_size"):
+        ARSConfig(step_size=0.0)
+
+
+def test_cli_resumes_collects_and_refuses_bad_input(tmp_path, capsys):
+    out = tmp_path / "ars"
+    base = ["--env", "point", "--quiet", "--set", "eval_every=3", "--set", "num_directions=4",
+            "--set", "top_directions=2"]
+    assert main(base + ["--iterations", "4", "--out", str(out)]) == 0
+    assert main(["--resume", str(out), "--iterations", "7", "--collect", "2", "--quiet"]) == 0
+    rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
+    # the resume restarts from the checkpoint at iteration 4 (the last one): no row twice
+    assert [r["iteration"] for r in rows] == [1, 2, 3, 4, 5, 6, 7]
+    assert all("eval/return" in rows[i - 1] for i in (3, 4, 6, 7))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["iterations"] == 7 and (out / "learning_curve.png").is_file()
+    d = demos.load(out / "demo_point.npz", num_demos=2, obs_size=2, action_size=2)
+    assert d.num_episodes == 2 and np.all(d.episode_length == 50)
+    assert json.loads((out / "demo_point.json").read_text())["expert_eval_return"] == pytest.approx(
+        summary["best_eval_return"])
+    capsys.readouterr()
+    for argv, what in ((base + ["--out", str(out)], "already holds a run"),
+                       (["--env", "point", "--set", "bogus=1", "--out", str(tmp_path / "b")], "bogus"),
+                       (["--env", "point", "--set", "noise=x", "--out", str(tmp_path / "b")], "not a number"),
+                       (["--env", "humanoid", "--out", str(tmp_path / "b")], "no preset"),
+                       (["--resume", str(tmp_path / "none")], "not an ARS run directory")):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert what in err and len(err.splitlines()) == 1, err
