@@ -35,6 +35,7 @@ class ARSConfig:
     step_size: float = 0.015         # alpha
     noise: float = 0.025             # nu
     reward_shift: float = 1.0        # subtracted from each training step's reward (survival bonus)
+    train_terminate: bool = True     # false: training episodes of ant / humanoid run on when unhealthy
     episode_length: int = 1000       # H
     eval_every: int = 10             # iterations between evaluations (and checkpoints)
     eval_episodes: int = 5
@@ -50,6 +51,7 @@ class ARSConfig:
         for f in ("step_size", "noise"):
             need(getattr(self, f) > 0 and math.isfinite(getattr(self, f)), f, "must be a positive number")
         need(math.isfinite(self.reward_shift), "reward_shift", "must be a finite number")
+        need(isinstance(self.train_terminate, bool), "train_terminate", "must be true or false")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -115,10 +117,12 @@ def act(params, obs):
 
 
 class ARS:
-    """Closes over the (unbatched brax) env and the config; `init`, `step`, `evaluate` are pure."""
+    """Closes over the (unbatched brax) env and the config; `init`, `step`, `evaluate` are pure.
+    `train_env` (default `env`) runs the training episodes, `env` the evaluations."""
 
-    def __init__(self, env, cfg: ARSConfig, obs_size: int, action_size: int):
+    def __init__(self, env, cfg: ARSConfig, obs_size: int, action_size: int, train_env=None):
         self.env, self.cfg = env, cfg
+        self.train_env = env if train_env is None else train_env
         self.obs_size, self.action_size = int(obs_size), int(action_size)
         self.step = jax.jit(self._step)
         self.evaluate = jax.jit(self._evaluate)
@@ -130,10 +134,11 @@ class ARS:
                         env_steps=jnp.zeros(()), best_weights=w, best_stats=stats,
                         best_return=jnp.full((), -jnp.inf))
 
-    def _rollout(self, weights, params, keys):
-        """One episode per row of `weights` [n, A, O] with reset keys [n]: (shifted return, true
-        return, length, obs count / sum / sum of squares over the steps taken)."""
-        env, shift = self.env, self.cfg.reward_shift
+    def _rollout(self, weights, params, keys, env=None, shift=0.0):
+        """One episode of `env` (default: the evaluation env) per row of `weights` [n, A, O] with
+        reset keys [n]: (return less `shift` per step, return, length, obs count / sum / sum of
+        squares over the steps taken)."""
+        env = self.env if env is None else env
         state = jax.vmap(env.reset)(keys)
         n = weights.shape[0]
 
@@ -165,7 +170,8 @@ class ARS:
         params = policy_params(state.weights, state.stats)
         weights = jnp.concatenate([state.weights + cfg.noise * deltas, state.weights - cfg.noise * deltas])
         reset = jax.random.split(k_reset, n)
-        shifted, ret, length, obs_batch = self._rollout(weights, params, jnp.concatenate([reset, reset]))
+        shifted, ret, length, obs_batch = self._rollout(weights, params, jnp.concatenate([reset, reset]),
+                                                        self.train_env, cfg.reward_shift)
         r_plus, r_minus = shifted[:n], shifted[n:]
         top = jnp.argsort(-jnp.maximum(r_plus, r_minus))[:b]
         sigma = jnp.std(jnp.concatenate([r_plus[top], r_minus[top]]))

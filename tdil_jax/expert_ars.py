@@ -31,6 +31,8 @@ from tdil_jax.rundir import package_versions
 from tdil_jax.validation import ConfigError
 
 ALGO = "ars-expert"
+_BOOLS = {"true": True, "1": True, "false": False, "0": False}
+_KIND_NAMES = {int: "an integer", float: "a number", bool: "true or false"}
 
 
 def make_config(env: str, seed: int = 0, sets: list[str] = (), iterations: int | None = None) -> ARSConfig:
@@ -45,11 +47,11 @@ def make_config(env: str, seed: int = 0, sets: list[str] = (), iterations: int |
         if not sep or name not in fields or name in ("env", "seed"):
             raise ConfigError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of "
                               f"{', '.join(f for f in fields if f not in ('env', 'seed'))}")
-        cast = int if fields[name] in (int, "int") else float
+        kind = {"int": int, "bool": bool}.get(str(fields[name]), float)
         try:
-            values[name] = cast(raw)
-        except ValueError:
-            raise ConfigError(f"--set {item!r}: {raw!r} is not a{'n integer' if cast is int else ' number'}") from None
+            values[name] = _BOOLS[raw.lower()] if kind is bool else kind(raw)
+        except (KeyError, ValueError):
+            raise ConfigError(f"--set {item!r}: {raw!r} is not {_KIND_NAMES[kind]}") from None
     if iterations is not None:
         values["iterations"] = iterations
     return ARSConfig(**values)
@@ -115,8 +117,9 @@ def _main(args, argv) -> int:
         if (out / "checkpoints").exists():
             raise cli.UsageError(f"--out {str(out)!r} already holds a run: --resume it or pick another --out")
     env = make_env(cfg.env)
+    train_env = None if cfg.train_terminate else make_env(cfg.env, terminate=False)
     obs_size = int(jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
-    ars = ARS(env, cfg, obs_size, env.action_size)
+    ars = ARS(env, cfg, obs_size, env.action_size, train_env)
     k_train, k_eval = jax.random.split(jax.random.PRNGKey(cfg.seed))
     ckpt = Checkpointer(out / "checkpoints", keep=2)
     state = ars.init(k_train)

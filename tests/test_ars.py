@@ -55,11 +55,23 @@ def test_rollout_stops_counting_at_termination():
     st = ars.init(jax.random.PRNGKey(0))
     w = jnp.zeros((3, 1, 1))
     shifted, ret, length, (cnt, tot, _) = ars._rollout(w, policy_params(st.weights, st.stats),
-                                                      jax.random.split(jax.random.PRNGKey(1), 3))
+                                                      jax.random.split(jax.random.PRNGKey(1), 3), shift=0.25)
     np.testing.assert_allclose(ret, 1.0)
     np.testing.assert_allclose(shifted, 0.75)
     np.testing.assert_allclose(length, 1.0)
     assert float(cnt) == 3.0
+
+
+def test_training_episodes_run_in_the_train_env():
+    # train_terminate=false: training rollouts in an env that runs on (probe_discount), the
+    # evaluation in the task's own (probe_const, one step)
+    cfg = ARSConfig(env="probe_const", num_directions=2, top_directions=1, episode_length=5,
+                    reward_shift=0.0, eval_episodes=2, train_terminate=False)
+    ars = ARS(make_env("probe_const"), cfg, 1, 1, train_env=make_env("probe_discount"))
+    st, m = ars.step(ars.init(jax.random.PRNGKey(0)))
+    assert float(m["train/length"]) == 5.0 and float(m["train/return"]) == 5.0
+    _, e = ars.evaluate(st, jax.random.PRNGKey(1))
+    assert float(e["eval/length"]) == 1.0 and float(e["eval/return"]) == 1.0
 
 
 @pytest.fixture(scope="module")
@@ -123,6 +135,10 @@ def test_cli_resumes_collects_and_refuses_bad_input(tmp_path, capsys):
                        (["--env", "point", "--set", "bogus=1", "--out", str(tmp_path / "b")], "bogus"),
                        (["--env", "point", "--set", "noise=x", "--out", str(tmp_path / "b")], "not a number"),
                        (["--env", "humanoid", "--out", str(tmp_path / "b")], "no preset"),
+                       (["--env", "point", "--set", "train_terminate=maybe", "--out", str(tmp_path / "b")],
+                        "true or false"),
+                       (["--env", "point", "--set", "train_terminate=false", "--out", str(tmp_path / "b")],
+                        "no unhealthy termination"),
                        (["--resume", str(tmp_path / "none")], "not an ARS run directory")):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()
