@@ -36,6 +36,7 @@ class ARSConfig:
     noise: float = 0.025             # nu
     reward_shift: float = 1.0        # subtracted from each training step's reward (survival bonus)
     train_terminate: bool = True     # false: training episodes of ant / humanoid run on when unhealthy
+    train_ctrl_cost: float = -1.0    # >= 0: the training env's action-cost weight; < 0: the env's own
     episode_length: int = 1000       # H
     eval_every: int = 10             # iterations between evaluations (and checkpoints)
     eval_episodes: int = 5
@@ -52,6 +53,12 @@ class ARSConfig:
             need(getattr(self, f) > 0 and math.isfinite(getattr(self, f)), f, "must be a positive number")
         need(math.isfinite(self.reward_shift), "reward_shift", "must be a finite number")
         need(isinstance(self.train_terminate, bool), "train_terminate", "must be true or false")
+        need(math.isfinite(self.train_ctrl_cost), "train_ctrl_cost", "must be a finite number")
+
+    @property
+    def shapes_training(self) -> bool:
+        """Whether training episodes run in an env other than the task's own."""
+        return not self.train_terminate or self.train_ctrl_cost >= 0
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -117,7 +117,9 @@ def _main(args, argv) -> int:
         if (out / "checkpoints").exists():
             raise cli.UsageError(f"--out {str(out)!r} already holds a run: --resume it or pick another --out")
     env = make_env(cfg.env)
-    train_env = None if cfg.train_terminate else make_env(cfg.env, terminate=False)
+    train_env = None if not cfg.shapes_training else make_env(
+        cfg.env, terminate=cfg.train_terminate,
+        ctrl_cost_weight=cfg.train_ctrl_cost if cfg.train_ctrl_cost >= 0 else None)
     obs_size = int(jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
     ars = ARS(env, cfg, obs_size, env.action_size, train_env)
     k_train, k_eval = jax.random.split(jax.random.PRNGKey(cfg.seed))

@@ -107,6 +107,12 @@ def test_collected_demo_uses_the_evaluated_policy(tracking):
     np.testing.assert_allclose([e["reward"].sum() for e in eps], ret, rtol=1e-5)
 
 
+def test_training_env_shaping_replaces_the_action_cost_only():
+    assert make_env("hopper", ctrl_cost_weight=0.0)._ctrl_cost_weight == 0.0
+    assert make_env("hopper")._ctrl_cost_weight == 1e-3
+    assert ARSConfig(train_ctrl_cost=0.05).shapes_training and not ARSConfig().shapes_training
+
+
 def test_config_is_validated():
     with pytest.raises(ConfigError, match="top_directions"):
         ARSConfig(num_directions=4, top_directions=8)
@@ -139,6 +145,8 @@ def test_cli_resumes_collects_and_refuses_bad_input(tmp_path, capsys):
                         "true or false"),
                        (["--env", "point", "--set", "train_terminate=false", "--out", str(tmp_path / "b")],
                         "no unhealthy termination"),
+                       (["--env", "point", "--set", "train_ctrl_cost=0.1", "--out", str(tmp_path / "b")],
+                        "no ctrl_cost_weight"),
                        (["--resume", str(tmp_path / "none")], "not an ARS run directory")):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()

@@ -50,11 +50,16 @@ def env_kwargs(name: str) -> dict[str, Any]:
 RESET_NOISE_ENVS: tuple[str, ...] = (*MJX_ENVS, "point")
 
 
-def make_env(name: str, reset_noise_scale: float | None = None, terminate: bool = True):
+def make_env(name: str, reset_noise_scale: float | None = None, terminate: bool = True,
+             ctrl_cost_weight: float | None = None):
     """Builds the environment `name` with the reference settings; `reset_noise_scale` replaces
     the env's own reset noise (only for RESET_NOISE_ENVS; the `reset_noise` protocol);
-    `terminate=False` keeps a TERMINATING_ENVS episode going when the body is unhealthy."""
+    `terminate=False` keeps a TERMINATING_ENVS episode going when the body is unhealthy;
+    `ctrl_cost_weight` replaces a MuJoCo task's action-cost weight (an expert's training shaping)."""
     _check(name)
+    if ctrl_cost_weight is not None and name not in MJX_ENVS:
+        raise UnknownEnvError(f"environment {name!r} has no ctrl_cost_weight to replace "
+                              f"(those that have: {', '.join(MJX_ENVS)})")
     if not terminate and name not in TERMINATING_ENVS:
         raise UnknownEnvError(f"environment {name!r} has no unhealthy termination to switch off "
                               f"(those that have: {', '.join(TERMINATING_ENVS)})")
@@ -68,7 +73,8 @@ def make_env(name: str, reset_noise_scale: float | None = None, terminate: bool 
         return OWN_ENVS[name]()
     from brax import envs as brax_envs
 
-    kwargs = {**MJX_ENVS[name], **({} if terminate else {"terminate_when_unhealthy": False})}
+    kwargs = {**MJX_ENVS[name], **({} if terminate else {"terminate_when_unhealthy": False}),
+              **({} if ctrl_cost_weight is None else {"ctrl_cost_weight": float(ctrl_cost_weight)})}
     return brax_envs.get_environment(name, backend="mjx", **kwargs, **noise)
 
 
