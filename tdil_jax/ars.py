@@ -25,7 +25,7 @@ from tdil_jax.validation import ConfigError
 
 @dataclasses.dataclass(frozen=True)
 class ARSConfig:
-    """ARS settings; `ARS_PRESETS` holds each env's (the paper's Table 9 for ant)."""
+    """ARS settings; `ARS_PRESETS` holds each env's (ant: the paper's N, b, alpha, nu)."""
 
     env: str = "ant"
     seed: int = 0
@@ -66,9 +66,6 @@ class ARSConfig:
 
 ARS_PRESETS: dict[str, dict[str, Any]] = {
     "ant": dict(num_directions=60, top_directions=20, step_size=0.015, noise=0.025, reward_shift=1.0),
-    "hopper": dict(num_directions=8, top_directions=4, step_size=0.01, noise=0.025, reward_shift=1.0),
-    "walker2d": dict(num_directions=40, top_directions=30, step_size=0.03, noise=0.025, reward_shift=1.0),
-    "halfcheetah": dict(num_directions=32, top_directions=4, step_size=0.02, noise=0.03, reward_shift=0.0),
     "point": dict(num_directions=8, top_directions=4, step_size=0.05, noise=0.05, reward_shift=0.0,
                   episode_length=50, eval_episodes=4),
 }
