@@ -1,8 +1,9 @@
 """Augmented Random Search (Mania, Guy & Recht 2018, "ARS V2-t"): a linear expert for the tasks
 where SAC on two CPU cores stalls (ant stands still at ~900; bench/results/cpu_ant_expert/).
 
-A policy is `a = clip(M (s - mu) / sigma, -1, 1)` with `mu, sigma` the running statistics of the
-states visited. One iteration (`ARS.step`, one XLA program): draw N directions `delta_k`, roll out
+A policy is `a = clip(M x, -1, 1)` with `x = (s - mu) / sigma`, `mu, sigma` the running statistics
+of the states visited; with `phase_harmonics` K > 0, x also holds sin and cos of 2 pi k t / P
+(k = 1..K, t the step of the episode), a clock for gaits that small feedback gains cannot make. One iteration (`ARS.step`, one XLA program): draw N directions `delta_k`, roll out
 `M ± nu delta_k` (antithetic pairs share a reset key) for one episode each, keep the b directions
 with the largest `max(r+, r-)`, and step `M += alpha / (b sigma_R) sum_k (r+_k - r-_k) delta_k`
 with `sigma_R` the std of those 2b returns. Training returns may subtract a per-step shift (the
@@ -37,6 +38,8 @@ class ARSConfig:
     reward_shift: float = 1.0        # subtracted from each training step's reward (survival bonus)
     train_terminate: bool = True     # false: training episodes of ant / humanoid run on when unhealthy
     train_ctrl_cost: float = -1.0    # >= 0: the training env's action-cost weight; < 0: the env's own
+    phase_harmonics: int = 0         # K > 0: the policy also sees sin / cos(2 pi k t / P), k = 1..K
+    phase_period: int = 20           # P, in env steps
     episode_length: int = 1000       # H
     eval_every: int = 10             # iterations between evaluations (and checkpoints)
     eval_episodes: int = 5
@@ -54,6 +57,10 @@ class ARSConfig:
         need(math.isfinite(self.reward_shift), "reward_shift", "must be a finite number")
         need(isinstance(self.train_terminate, bool), "train_terminate", "must be true or false")
         need(math.isfinite(self.train_ctrl_cost), "train_ctrl_cost", "must be a finite number")
+        need(isinstance(self.phase_harmonics, int) and self.phase_harmonics >= 0, "phase_harmonics",
+             "must be an integer >= 0")
+        need(isinstance(self.phase_period, int) and self.phase_period >= 2, "phase_period",
+             "must be an integer >= 2 (env steps per cycle)")
 
     @property
     def shapes_training(self) -> bool:
@@ -111,13 +118,19 @@ class ARSState:
     best_return: jax.Array
 
 
-def policy_params(weights, stats: ObsStats) -> dict[str, jax.Array]:
-    return {"weights": weights, "mean": stats.mean, "std": stats.std()}
+def policy_params(weights, stats: ObsStats, period: int = 1) -> dict[str, jax.Array]:
+    return {"weights": weights, "mean": stats.mean, "std": stats.std(), "period": jnp.asarray(float(period))}
 
 
-def act(params, obs):
-    """The deterministic linear policy (`collect_episodes`' policy_fn)."""
-    return jnp.clip(params["weights"] @ ((obs - params["mean"]) / params["std"]), -1.0, 1.0)
+def act(params, obs, t=0):
+    """The deterministic linear policy at step `t` of the episode (`collect_episodes(timed=True)`'s
+    policy_fn); the clock's harmonics are the weight columns beyond the observation's."""
+    x = (obs - params["mean"]) / params["std"]
+    k = (params["weights"].shape[-1] - x.shape[-1]) // 2
+    if k:
+        angle = 2 * jnp.pi * t / params["period"] * jnp.arange(1, k + 1)
+        x = jnp.concatenate([x, jnp.sin(angle), jnp.cos(angle)])
+    return jnp.clip(params["weights"] @ x, -1.0, 1.0)
 
 
 class ARS:
@@ -132,11 +145,15 @@ class ARS:
         self.evaluate = jax.jit(self._evaluate)
 
     def init(self, key) -> ARSState:
-        w = jnp.zeros((self.action_size, self.obs_size))
+        w = jnp.zeros((self.action_size, self.obs_size + 2 * self.cfg.phase_harmonics))
         stats = ObsStats.zeros(self.obs_size)
         return ARSState(weights=w, stats=stats, key=key, iteration=jnp.zeros((), jnp.int32),
                         env_steps=jnp.zeros(()), best_weights=w, best_stats=stats,
                         best_return=jnp.full((), -jnp.inf))
+
+    def params(self, weights, stats: ObsStats) -> dict[str, jax.Array]:
+        """The policy's parameters (`act`) for weights and statistics."""
+        return policy_params(weights, stats, self.cfg.phase_period)
 
     def _rollout(self, weights, params, keys, env=None, shift=0.0):
         """One episode of `env` (default: the evaluation env) per row of `weights` [n, A, O] with
@@ -146,10 +163,9 @@ class ARS:
         state = jax.vmap(env.reset)(keys)
         n = weights.shape[0]
 
-        def body(carry, _):
+        def body(carry, t):
             state, alive, shifted, ret, length, cnt, tot, sq = carry
-            x = (state.obs - params["mean"]) / params["std"]
-            action = jnp.clip(jnp.einsum("nao,no->na", weights, x), -1.0, 1.0)
+            action = jax.vmap(lambda w, o: act({**params, "weights": w}, o, t))(weights, state.obs)
             nxt = jax.vmap(env.step)(state, action)
             obs = jnp.where(alive[:, None], state.obs, 0.0)
             shifted = shifted + jnp.where(alive, nxt.reward - shift, 0.0)
@@ -163,15 +179,15 @@ class ARS:
         zo = jnp.zeros(self.obs_size)
         carry0 = (state, jnp.ones(n, bool), z, z, z, jnp.zeros(()), zo, zo)
         (_, _, shifted, ret, length, cnt, tot, sq), _ = jax.lax.scan(
-            body, carry0, None, length=self.cfg.episode_length)
+            body, carry0, jnp.arange(self.cfg.episode_length))
         return shifted, ret, length, (cnt, tot, sq)
 
     def _step(self, state: ARSState):
         cfg = self.cfg
         key, k_dirs, k_reset = jax.random.split(state.key, 3)
         n, b = cfg.num_directions, cfg.top_directions
-        deltas = jax.random.normal(k_dirs, (n, self.action_size, self.obs_size))
-        params = policy_params(state.weights, state.stats)
+        deltas = jax.random.normal(k_dirs, (n, *state.weights.shape))
+        params = self.params(state.weights, state.stats)
         weights = jnp.concatenate([state.weights + cfg.noise * deltas, state.weights - cfg.noise * deltas])
         reset = jax.random.split(k_reset, n)
         shifted, ret, length, obs_batch = self._rollout(weights, params, jnp.concatenate([reset, reset]),
@@ -192,7 +208,7 @@ class ARS:
         """The current policy on `eval_episodes` fresh resets (the env's own reward); keeps the
         best-evaluated policy in the state."""
         cfg = self.cfg
-        params = policy_params(state.weights, state.stats)
+        params = self.params(state.weights, state.stats)
         weights = jnp.broadcast_to(state.weights, (cfg.eval_episodes, *state.weights.shape))
         _, ret, length, _ = self._rollout(weights, params, jax.random.split(key, cfg.eval_episodes))
         mean = ret.mean()

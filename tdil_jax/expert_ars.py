@@ -20,7 +20,7 @@ import jax
 import numpy as np
 
 from tdil_jax import cli, demos
-from tdil_jax.ars import ARS, ARS_PRESETS, ARSConfig, act, policy_params
+from tdil_jax.ars import ARS, ARS_PRESETS, ARSConfig, act
 from tdil_jax.checkpoint import Checkpointer
 from tdil_jax.envs import env_kwargs, make_env
 from tdil_jax.io import write_json
@@ -61,7 +61,7 @@ def collect_demos(env, params, cfg: ARSConfig, num: int) -> list[dict]:
     """`num` deterministic episodes; reset keys as the SAC expert's (`tdil_jax.expert`)."""
     root = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 0xDE30)
     keys = [jax.random.fold_in(root, i) for i in range(num)]
-    return collect_episodes(env, act, params, keys, cfg.episode_length)
+    return collect_episodes(env, act, params, keys, cfg.episode_length, timed=True)
 
 
 def main(argv=None) -> int:
@@ -174,7 +174,7 @@ def _main(args, argv) -> int:
     print(f"expert_ars: best eval return {summary['best_eval_return']:.1f} after {int(state.iteration)} "
           f"iterations, {summary['env_steps']:,.0f} env steps ({wall:.0f} s)", file=sys.stderr)
     if args.collect:
-        params = policy_params(state.best_weights, state.best_stats)
+        params = ars.params(state.best_weights, state.best_stats)
         episodes = collect_demos(env, params, cfg, args.collect)
         meta = {"env": cfg.env, "env_kwargs": env_kwargs(cfg.env), "episode_length": cfg.episode_length,
                 "expert_algo": "ARS V2-t linear policy (tdil_jax.expert_ars), the best-evaluated one",

@@ -144,10 +144,11 @@ def make_config_evaluator(cfg, env, policy_fn, score_fn: Optional[Callable] = No
                           reset_envs=protocol_envs(cfg.env, ps))
 
 
-def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int) -> list[dict]:
+def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int, timed: bool = False) -> list[dict]:
     """Runs one deterministic episode per key and returns them as demo-ready dicts.
 
-    Each episode stops at its first termination or at `episode_length` (then truncated)."""
+    Each episode stops at its first termination or at `episode_length` (then truncated).
+    `timed`: the policy is `policy_fn(params, obs, t)` with t the step of the episode."""
 
     @jax.jit
     def run(key):
@@ -155,12 +156,13 @@ def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int) ->
         qpos, qvel = sim_state(state)
         task = task_params(env, state)
 
-        def body(state, _):
-            action = policy_fn(actor_params, state.obs)
+        def body(state, t):
+            action = (policy_fn(actor_params, state.obs, t) if timed
+                      else policy_fn(actor_params, state.obs))
             nxt = env.step(state, action)
             return nxt, (state.obs, action, nxt.reward, nxt.obs, nxt.done > 0.5)
 
-        _, traj = jax.lax.scan(body, state, None, length=episode_length)
+        _, traj = jax.lax.scan(body, state, jnp.arange(episode_length))
         return qpos, qvel, task, traj
 
     episodes = []

@@ -35,6 +35,24 @@ class Tracking(_ProbeBase):
         return self._state(t, qvel, t, 1.0 - jnp.sum((action - 0.5 * t) ** 2), 0.0)
 
 
+class Clock(_ProbeBase):
+    """obs = 0 always; reward = 1 - (a - sin(2 pi t / 4))^2 at step t: only a policy with a clock
+    (phase_harmonics) earns the best, 1 per step."""
+
+    obs_dim = act_dim = 1
+
+    def reset(self, rng):
+        return self.reset_to(jnp.zeros(1), jnp.zeros((0,)))
+
+    def reset_to(self, qpos, qvel):
+        return self._state(qpos, qvel, jnp.zeros(1), 0.0, 0.0)
+
+    def step(self, state, action):
+        t, qvel = state.pipeline_state
+        r = 1.0 - jnp.sum((action - jnp.sin(2 * jnp.pi * t / 4)) ** 2)
+        return self._state(t + 1, qvel, jnp.zeros(1), r, 0.0)
+
+
 def test_obs_stats_merge_matches_numpy():
     rng = np.random.default_rng(0)
     parts = [rng.normal(3.0, 2.0, (n, 4)) for n in (1, 7, 50)]
@@ -151,3 +169,20 @@ def test_cli_resumes_collects_and_refuses_bad_input(tmp_path, capsys):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()
         assert what in err and len(err.splitlines()) == 1, err
+
+
+def test_phase_features_learn_a_gait_clock_and_collect_with_the_same_clock():
+    cfg = ARSConfig(env="clock", num_directions=8, top_directions=4, step_size=0.05, noise=0.05,
+                    reward_shift=0.0, episode_length=8, eval_episodes=2, phase_harmonics=1, phase_period=4)
+    ars = ARS(Clock(), cfg, 1, 1)
+    st = ars.init(jax.random.PRNGKey(0))
+    assert st.weights.shape == (1, 3)
+    st, e0 = ars.evaluate(st, jax.random.PRNGKey(1))
+    np.testing.assert_allclose(e0["eval/return"], 4.0, atol=1e-5)   # zero policy: 8 - sum sin^2
+    for _ in range(40):
+        st, _ = ars.step(st)
+    st, e1 = ars.evaluate(st, jax.random.PRNGKey(1))
+    assert float(e1["eval/return"]) > 7.8, e1
+    params = ars.params(st.weights, st.stats)
+    eps = collect_episodes(ars.env, act, params, [jax.random.PRNGKey(2)], 8, timed=True)
+    np.testing.assert_allclose(eps[0]["reward"].sum(), e1["eval/return"], rtol=1e-5)
