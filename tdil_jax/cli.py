@@ -34,11 +34,15 @@ def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> 
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override one config field, e.g. --set batch_size=512 (repeatable)")
     p.add_argument("--out", default=None, help="run directory (default: runs/<env>-<algo>-seed<seed>)")
-    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                   help="stop after the first chunk that ends this long after the start: evaluated, "
-                        "checkpointed and summarised as at the end (--resume continues it)")
+    add_time_limit_arg(p, "chunk")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+
+
+def add_time_limit_arg(p: argparse.ArgumentParser, unit: str) -> None:
+    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                   help=f"stop after the first {unit} that ends this long after the start: evaluated, "
+                        f"checkpointed and summarised as at the end (--resume continues it)")
 
 
 def time_limit(args) -> float | None:

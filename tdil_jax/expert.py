@@ -32,6 +32,14 @@ def collect_demos(trainer, actor_params, num: int, seed: int) -> list[dict]:
                             cfg.episode_length)
 
 
+def save_demo(path: Path, episodes: list[dict], meta: dict, prog: str) -> None:
+    """Writes the demo (atomically, `demos.save`) and says where, with each episode's return."""
+    npz, _ = demos.save(path, episodes, meta)
+    rets = [float(np.sum(e["reward"])) for e in episodes]
+    print(f"{prog}: wrote {len(episodes)} demo episodes to {npz} (returns "
+          f"{', '.join(f'{r:.1f}' for r in rets)})", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tdil_jax.expert", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -86,11 +94,7 @@ def _main(args) -> int:
                    if "best_eval_success_rate" in summary else {}),
                 "expert_wall_clock_s": res.wall_clock_s, "device": summary["device"],
                 "config": cfg.to_dict(), "versions": package_versions()}
-        demo_path = Path(args.demo_out or out / f"demo_{cfg.env}.npz")
-        npz, js = demos.save(demo_path, episodes, meta)
-        rets = [float(np.sum(e["reward"])) for e in episodes]
-        print(f"expert: wrote {len(episodes)} demo episodes to {npz} (returns "
-              f"{', '.join(f'{r:.1f}' for r in rets)})", file=sys.stderr)
+        save_demo(Path(args.demo_out or out / f"demo_{cfg.env}.npz"), episodes, meta, "expert")
     return 0
 
 

@@ -19,10 +19,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from tdil_jax import cli, demos
+from tdil_jax import cli
 from tdil_jax.ars import ARS, ARS_PRESETS, ARSConfig, act
 from tdil_jax.checkpoint import Checkpointer
 from tdil_jax.envs import env_kwargs, make_env
+from tdil_jax.expert import save_demo
 from tdil_jax.io import write_json
 from tdil_jax.logger import MetricsLogger, Progress, read_jsonl
 from tdil_jax.plots import plot_curves
@@ -73,9 +74,7 @@ def main(argv=None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override one ARSConfig field, e.g. --set num_directions=120 (repeatable)")
     p.add_argument("--out", default=None, help="run directory (default: runs/<env>-ars-seed<seed>)")
-    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                   help="stop after the first iteration that ends this long after the start: evaluated, "
-                        "checkpointed and summarised as at the end (--resume continues it)")
+    cli.add_time_limit_arg(p, "iteration")
     p.add_argument("--collect", type=int, default=0, metavar="K", help="write K demo episodes at the end")
     p.add_argument("--demo-out", default=None, help="demo path (default: <out>/demo_<env>.npz)")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR")
@@ -181,10 +180,7 @@ def _main(args, argv) -> int:
                 "expert_env_steps": summary["env_steps"], "expert_eval_return": summary["best_eval_return"],
                 "expert_wall_clock_s": wall, "device": summary["device"], "config": cfg.to_dict(),
                 "versions": package_versions()}
-        npz, _ = demos.save(Path(args.demo_out or out / f"demo_{cfg.env}.npz"), episodes, meta)
-        rets = [float(np.sum(e["reward"])) for e in episodes]
-        print(f"expert_ars: wrote {len(episodes)} demo episodes to {npz} (returns "
-              f"{', '.join(f'{r:.1f}' for r in rets)})", file=sys.stderr)
+        save_demo(Path(args.demo_out or out / f"demo_{cfg.env}.npz"), episodes, meta, "expert_ars")
     return 0
 
 
