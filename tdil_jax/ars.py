@@ -26,7 +26,7 @@ from tdil_jax.validation import ConfigError
 
 @dataclasses.dataclass(frozen=True)
 class ARSConfig:
-    """ARS settings; `ARS_PRESETS` holds each env's (ant: the paper's N, b, alpha, nu)."""
+    """ARS settings; `ARS_PRESETS` holds each env's."""
 
     env: str = "ant"
     seed: int = 0
@@ -72,7 +72,11 @@ class ARSConfig:
 
 
 ARS_PRESETS: dict[str, dict[str, Any]] = {
-    "ant": dict(num_directions=60, top_directions=20, step_size=0.015, noise=0.025, reward_shift=1.0),
+    # N, b, alpha, nu: the paper's; the survival bonus kept (with it removed the ant learns to
+    # fall at once) and the action cost cut to 0.05 in training (at 0.5 ARS stands still):
+    # bench/results/cpu_ant_ars/
+    "ant": dict(num_directions=60, top_directions=20, step_size=0.015, noise=0.025, reward_shift=0.0,
+                train_ctrl_cost=0.05),
     "point": dict(num_directions=8, top_directions=4, step_size=0.05, noise=0.05, reward_shift=0.0,
                   episode_length=50, eval_episodes=4),
 }

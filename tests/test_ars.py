@@ -12,7 +12,7 @@ from tdil_jax import demos
 from tdil_jax.ars import ARS, ARSConfig, ObsStats, act, policy_params
 from tdil_jax.envs import make_env
 from tdil_jax.envs.probe import _ProbeBase
-from tdil_jax.expert_ars import main
+from tdil_jax.expert_ars import main, make_config
 from tdil_jax.rollout import collect_episodes
 from tdil_jax.validation import ConfigError
 
@@ -132,6 +132,7 @@ def test_training_env_shaping_replaces_the_action_cost_only():
 
 
 def test_config_is_validated():
+    assert make_config("ant").shapes_training   # the ant preset trains with a cut action cost
     with pytest.raises(ConfigError, match="top_directions"):
         ARSConfig(num_directions=4, top_directions=8)
     with pytest.raises(ConfigError, match="step_size"):
