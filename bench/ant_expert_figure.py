@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     for item in args.runs:
-        name, sep, path = item.partition("=")
+        name, sep, path = item.rpartition("=")  # a name may hold "="
         if not sep:
             p.error(f"{item!r}: expected NAME=RUN_DIR")
         hours, steps, ret = curve(Path(path))
@@ -50,7 +50,7 @@ def main(argv=None) -> int:
         ax.set_ylabel("evaluated return (MJX ant)")
         ax.grid(alpha=0.3)
     axes[1].set_xscale("log")
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=7, loc="lower right")
     fig.suptitle(args.title)
     fig.tight_layout()
     out = Path(args.out)
