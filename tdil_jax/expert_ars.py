@@ -3,6 +3,10 @@
 
     python -m tdil_jax.expert_ars --env ant --time-limit 3600 --collect 3
     python -m tdil_jax.expert_ars --resume runs/ant-ars-seed0 --iterations 600 --collect 3
+    python -m tdil_jax.expert_ars --fork runs/ant-ars-seed0 --set step_size=0.0075 --out runs/ant-fine
+
+`--fork` starts a new run from another run's latest checkpoint with changed settings: it
+carries the parent's state, metrics and wall clock, and config.json names the parent.
 
 Every `eval_every` iterations the policy is evaluated, checkpointed and logged; the demo comes
 from the best-evaluated policy, rolled out in the same MJX env the product trains in.
@@ -12,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -36,18 +41,26 @@ _BOOLS = {"true": True, "1": True, "false": False, "0": False}
 _KIND_NAMES = {int: "an integer", float: "a number", bool: "true or false"}
 
 
+# fields a fork keeps: the env, the evaluation keys and the policy's input (the weights' shape)
+_FORK_FIXED = ("env", "seed", "phase_harmonics", "phase_period")
+
+
 def make_config(env: str, seed: int = 0, sets: list[str] = (), iterations: int | None = None) -> ARSConfig:
     """The env's ARS preset with `FIELD=VALUE` overrides."""
     if env not in ARS_PRESETS:
         raise ConfigError(f"ARS has no preset for env {env!r} (presets: {', '.join(ARS_PRESETS)}); "
                           f"pass every setting with --set or use `python -m tdil_jax.expert`")
-    values = {**ARS_PRESETS[env], "env": env, "seed": seed}
+    return _apply_sets({**ARS_PRESETS[env], "env": env, "seed": seed}, sets, iterations, ("env", "seed"))
+
+
+def _apply_sets(values: dict, sets, iterations: int | None, fixed: tuple[str, ...]) -> ARSConfig:
+    values = dict(values)
     fields = {f.name: f.type for f in ARSConfig.__dataclass_fields__.values()}
     for item in sets:
         name, sep, raw = item.partition("=")
-        if not sep or name not in fields or name in ("env", "seed"):
+        if not sep or name not in fields or name in fixed:
             raise ConfigError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of "
-                              f"{', '.join(f for f in fields if f not in ('env', 'seed'))}")
+                              f"{', '.join(f for f in fields if f not in fixed)}")
         kind = {"int": int, "bool": bool}.get(str(fields[name]), float)
         try:
             values[name] = _BOOLS[raw.lower()] if kind is bool else kind(raw)
@@ -78,6 +91,8 @@ def main(argv=None) -> int:
     p.add_argument("--collect", type=int, default=0, metavar="K", help="write K demo episodes at the end")
     p.add_argument("--demo-out", default=None, help="demo path (default: <out>/demo_<env>.npz)")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    p.add_argument("--fork", default=None, metavar="RUN_DIR",
+                   help="start a run in --out from RUN_DIR's latest checkpoint, with its config and --set changes")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     args = p.parse_args(argv)
@@ -85,33 +100,49 @@ def main(argv=None) -> int:
     return cli.main_guard(lambda: _main(args, argv), args.debug)
 
 
-def _resume_config(run: Path, iterations: int | None) -> ARSConfig:
+def _saved_config(run: Path, flag: str) -> dict:
+    """The config values of the ARS run in `run`."""
     f = run / "config.json"
     if not f.is_file() or not (run / "checkpoints").is_dir():
-        raise cli.UsageError(f"--resume {str(run)!r}: not an ARS run directory (no config.json and checkpoints/)")
+        raise cli.UsageError(f"{flag} {str(run)!r}: not an ARS run directory (no config.json and checkpoints/)")
     try:
         saved = json.loads(f.read_text())
         values = dict(saved["config"])
     except (ValueError, KeyError, TypeError):
-        raise cli.UsageError(f"--resume {str(run)!r}: config.json is unreadable; the run cannot be resumed") from None
+        raise cli.UsageError(f"{flag} {str(run)!r}: config.json is unreadable; the run cannot be continued") from None
     if saved.get("algo") != ALGO:
-        raise cli.UsageError(f"--resume {str(run)!r}: made by {saved.get('algo')!r}, not by this command")
-    if iterations is not None:
-        values["iterations"] = iterations
-    return ARSConfig(**values)
+        raise cli.UsageError(f"{flag} {str(run)!r}: made by {saved.get('algo')!r}, not by this command")
+    return values
+
+
+def _wall_clock(run: Path, iteration: int) -> float:
+    """Seconds the run had spent when it reached `iteration`: that row's `time_s` (a session that
+    was killed wrote no summary.json), else summary.json's total."""
+    rows = [r for r in read_jsonl(run / "metrics.jsonl") if r.get("iteration") == iteration] \
+        if (run / "metrics.jsonl").is_file() else []
+    if rows:
+        return float(rows[-1]["time_s"])
+    f = run / "summary.json"
+    return float(json.loads(f.read_text()).get("wall_clock_s", 0.0)) if f.is_file() else 0.0
 
 
 def _main(args, argv) -> int:
     if args.collect < 0:
         raise cli.UsageError("--collect must be >= 0")
     deadline = cli.time_limit(args)
+    parent = Path(args.fork) if args.fork else None
     if args.resume:
-        if args.set or args.out:
-            raise cli.UsageError("--resume continues a run with its own config: drop --set / --out")
+        if args.set or args.out or parent:
+            raise cli.UsageError("--resume continues a run with its own config: drop --set / --out / --fork")
         out = Path(args.resume)
-        cfg = _resume_config(out, args.iterations)
+        cfg = _apply_sets(_saved_config(out, "--resume"), (), args.iterations, ())
     else:
-        cfg = make_config(args.env, args.seed, args.set, args.iterations)
+        if parent:
+            if not args.out:
+                raise cli.UsageError("--fork needs --out: the new run's directory")
+            cfg = _apply_sets(_saved_config(parent, "--fork"), args.set, args.iterations, _FORK_FIXED)
+        else:
+            cfg = make_config(args.env, args.seed, args.set, args.iterations)
         out = Path(args.out or f"runs/{cfg.env}-ars-seed{cfg.seed}")
         if (out / "checkpoints").exists():
             raise cli.UsageError(f"--out {str(out)!r} already holds a run: --resume it or pick another --out")
@@ -125,18 +156,31 @@ def _main(args, argv) -> int:
     ckpt = Checkpointer(out / "checkpoints", keep=2)
     state = ars.init(k_train)
     done_s = 0.0
+    header = {"algo": ALGO, "config": cfg.to_dict(), "versions": package_versions(),
+              "command": " ".join(["python -m tdil_jax.expert_ars", *(argv or sys.argv[1:])])}
     if args.resume:
         state = ckpt.restore(None, state)
-        done_s = float(json.loads((out / "summary.json").read_text()).get("wall_clock_s", 0.0)) \
-            if (out / "summary.json").is_file() else 0.0
+        done_s = _wall_clock(out, int(state.iteration))
+    elif parent:
+        source = Checkpointer(parent / "checkpoints", keep=2)
+        state = source.restore(None, state)
+        source.close()
+        done_s = _wall_clock(parent, int(state.iteration))
+        out.mkdir(parents=True, exist_ok=True)
+        for name in ("metrics.jsonl", "metrics.csv"):  # the lineage's curve; the logger drops rows past it0
+            if (parent / name).is_file():
+                shutil.copyfile(parent / name, out / name)
+        ckpt.save(int(state.iteration), state)
+        write_json(out / "config.json", {**header, "forked_from": {
+            "run": str(parent), "iteration": int(state.iteration), "wall_clock_s": done_s,
+            "config": _saved_config(parent, "--fork")}})
     else:
         out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "config.json", {"algo": ALGO, "config": cfg.to_dict(), "versions": package_versions(),
-                                         "command": " ".join(["python -m tdil_jax.expert_ars", *(argv or sys.argv[1:])])})
+        write_json(out / "config.json", header)
     it0 = int(state.iteration)
     print(f"expert_ars: ARS on {cfg.env}, iterations {it0} -> {cfg.iterations}, {2 * cfg.num_directions} "
           f"episodes of {cfg.episode_length} steps each -> {out}", file=sys.stderr)
-    logger = MetricsLogger(out, keep_until=it0 if args.resume else None)
+    logger = MetricsLogger(out, keep_until=it0 if args.resume or parent else None)
     progress = Progress(cfg.iterations, desc=f"ars {cfg.env}", quiet=args.quiet)
     progress.update(it0)
     t0 = time.time()

@@ -155,8 +155,25 @@ def test_cli_resumes_collects_and_refuses_bad_input(tmp_path, capsys):
     assert d.num_episodes == 2 and np.all(d.episode_length == 50)
     assert json.loads((out / "demo_point.json").read_text())["expert_eval_return"] == pytest.approx(
         summary["best_eval_return"])
+    # a fork carries the parent's state, curve and clock into a new directory with new settings
+    fork = tmp_path / "fork"
+    (out / "summary.json").unlink()  # as after a killed session: the clock comes from the rows
+    assert main(["--fork", str(out), "--out", str(fork), "--set", "step_size=0.2", "--iterations", "9",
+                 "--quiet"]) == 0
+    cfg = json.loads((fork / "config.json").read_text())
+    assert cfg["config"]["step_size"] == 0.2 and cfg["forked_from"]["iteration"] == 7
+    assert cfg["forked_from"]["config"]["step_size"] == make_config("point").step_size == 0.05
+    frows = [json.loads(l) for l in (fork / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in frows] == list(range(1, 10)) and frows[:7] == rows
+    assert frows[7]["time_s"] >= rows[-1]["time_s"] > 0
+    assert json.loads((out / "metrics.jsonl").read_text().splitlines()[-1])["iteration"] == 7  # parent untouched
     capsys.readouterr()
     for argv, what in ((base + ["--out", str(out)], "already holds a run"),
+                       (["--fork", str(out)], "--fork needs --out"),
+                       (["--fork", str(out), "--out", str(tmp_path / "f2"), "--set", "phase_harmonics=1"],
+                        "expected FIELD=VALUE"),
+                       (["--resume", str(fork), "--fork", str(out)], "drop --set / --out / --fork"),
+                       (["--fork", str(out), "--out", str(fork)], "already holds a run"),
                        (["--env", "point", "--set", "bogus=1", "--out", str(tmp_path / "b")], "bogus"),
                        (["--env", "point", "--set", "noise=x", "--out", str(tmp_path / "b")], "not a number"),
                        (["--env", "humanoid", "--out", str(tmp_path / "b")], "no preset"),
