@@ -9,6 +9,7 @@ clock and against env steps, one line per run directory (SAC `tdil_jax.expert` o
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -22,8 +23,11 @@ from tdil_jax.logger import read_jsonl  # noqa: E402
 
 
 def curve(run: Path) -> tuple[list[float], list[float], list[float]]:
-    """(hours, env steps, eval return) of a run's evaluation rows."""
-    rows = [r for r in read_jsonl(run / "metrics.jsonl") if "eval/return" in r]
+    """(hours, env steps, eval return) of a run's evaluation rows; a fork (`expert_ars --fork`)
+    from its fork point on, since the rows before are its parent's."""
+    cfg = run / "config.json"
+    start = json.loads(cfg.read_text()).get("forked_from", {}).get("iteration", 0) if cfg.is_file() else 0
+    rows = [r for r in read_jsonl(run / "metrics.jsonl") if "eval/return" in r and r.get("iteration", 0) >= start]
     return ([r["time_s"] / 3600 for r in rows], [r["env_steps"] for r in rows],
             [r["eval/return"] for r in rows])
 
