@@ -140,7 +140,8 @@ def _main(args, argv) -> int:
         if parent:
             if not args.out:
                 raise cli.UsageError("--fork needs --out: the new run's directory")
-            cfg = _apply_sets(_saved_config(parent, "--fork"), args.set, args.iterations, _FORK_FIXED)
+            parent_values = _saved_config(parent, "--fork")
+            cfg = _apply_sets(parent_values, args.set, args.iterations, _FORK_FIXED)
         else:
             cfg = make_config(args.env, args.seed, args.set, args.iterations)
         out = Path(args.out or f"runs/{cfg.env}-ars-seed{cfg.seed}")
@@ -173,7 +174,7 @@ def _main(args, argv) -> int:
         ckpt.save(int(state.iteration), state)
         write_json(out / "config.json", {**header, "forked_from": {
             "run": str(parent), "iteration": int(state.iteration), "wall_clock_s": done_s,
-            "config": _saved_config(parent, "--fork")}})
+            "config": parent_values}})
     else:
         out.mkdir(parents=True, exist_ok=True)
         write_json(out / "config.json", header)
