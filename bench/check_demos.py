@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax import demos  # noqa: E402
 from tdil_jax.envs import BatchedEnv, make_env  # noqa: E402
-from tdil_jax.rundir import package_versions  # noqa: E402
+from tdil_jax.rundir import package_versions, xla_flags  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.rollout import replay  # noqa: E402
 
@@ -57,7 +57,7 @@ def check(name: str) -> dict:
     return {"env": name, "obs_size": d.obs_size, "action_size": d.action_size,
             "made_by": d.metadata.get("expert_algo"), "expert_env_steps": d.metadata.get("expert_env_steps"),
             "expert_device": d.metadata.get("device"), "env_kwargs": d.metadata.get("env_kwargs"),
-            "episodes": rows}
+            "collected_xla_flags": d.metadata.get("xla_flags"), "episodes": rows}
 
 
 def markdown(res: list[dict]) -> str:
@@ -78,9 +78,13 @@ def main():
     p.add_argument("--out", required=True)
     args = p.parse_args()
     res = [check(n) for n in demos.shipped()]
+    for r in res:  # XLA's CPU threading flags change the float results (results/shipped_demos/xla_threads)
+        if r["collected_xla_flags"] is not None and r["collected_xla_flags"] != xla_flags():
+            print(f"note: the {r['env']} demo was collected with XLA_FLAGS={r['collected_xla_flags']!r}, this "
+                  f"replay runs with {xla_flags()!r}; expect drift", file=sys.stderr)
     rec = {"card": f"{jax.devices()[0].device_kind} ({os.cpu_count()} cores)",
            "commit": os.environ.get("TDIL_COMMIT", "unknown"), "command": " ".join(sys.argv),
-           "versions": package_versions(), "demos": res}
+           "versions": package_versions(), "xla_flags": xla_flags(), "demos": res}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "shipped_demos.json", rec)

@@ -19,7 +19,7 @@ from tdil_jax.checkpoint import Checkpointer
 from tdil_jax.io import write_json
 from tdil_jax.envs import env_kwargs
 from tdil_jax.rollout import collect_episodes
-from tdil_jax.rundir import package_versions
+from tdil_jax.rundir import package_versions, xla_flags
 from tdil_jax.trainer import make_sac_trainer
 
 
@@ -93,7 +93,7 @@ def _main(args) -> int:
                 **({"expert_eval_success_rate": summary["best_eval_success_rate"]}
                    if "best_eval_success_rate" in summary else {}),
                 "expert_wall_clock_s": res.wall_clock_s, "device": summary["device"],
-                "config": cfg.to_dict(), "versions": package_versions()}
+                "config": cfg.to_dict(), "versions": package_versions(), "xla_flags": xla_flags()}
         save_demo(Path(args.demo_out or out / f"demo_{cfg.env}.npz"), episodes, meta, "expert")
     return 0
 

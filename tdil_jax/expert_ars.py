@@ -33,7 +33,7 @@ from tdil_jax.io import write_json
 from tdil_jax.logger import MetricsLogger, Progress, read_jsonl
 from tdil_jax.plots import plot_curves
 from tdil_jax.rollout import collect_episodes
-from tdil_jax.rundir import package_versions
+from tdil_jax.rundir import package_versions, xla_flags
 from tdil_jax.validation import ConfigError
 
 ALGO = "ars-expert"
@@ -224,7 +224,7 @@ def _main(args, argv) -> int:
                 "expert_algo": "ARS V2-t linear policy (tdil_jax.expert_ars), the best-evaluated one",
                 "expert_env_steps": summary["env_steps"], "expert_eval_return": summary["best_eval_return"],
                 "expert_wall_clock_s": wall, "device": summary["device"], "config": cfg.to_dict(),
-                "versions": package_versions()}
+                "versions": package_versions(), "xla_flags": xla_flags()}
         save_demo(Path(args.demo_out or out / f"demo_{cfg.env}.npz"), episodes, meta, "expert_ars")
     return 0
 

@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
 from importlib import metadata
 from pathlib import Path
@@ -50,6 +51,12 @@ def package_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             pass
     return out
+
+
+def xla_flags() -> str:
+    """The XLA_FLAGS this process runs under: XLA's CPU threading flags change MJX's float
+    results, so a demo replays open loop exactly only under the flags it was collected with."""
+    return os.environ.get("XLA_FLAGS", "")
 
 
 def version_changes(saved: Optional[dict]) -> str:

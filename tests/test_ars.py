@@ -2,6 +2,7 @@
 learning on a task a linear policy solves, and the CLI's resume and collection."""
 
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -153,8 +154,9 @@ def test_cli_resumes_collects_and_refuses_bad_input(tmp_path, capsys):
     assert summary["iterations"] == 7 and (out / "learning_curve.png").is_file()
     d = demos.load(out / "demo_point.npz", num_demos=2, obs_size=2, action_size=2)
     assert d.num_episodes == 2 and np.all(d.episode_length == 50)
-    assert json.loads((out / "demo_point.json").read_text())["expert_eval_return"] == pytest.approx(
-        summary["best_eval_return"])
+    meta = json.loads((out / "demo_point.json").read_text())
+    assert meta["expert_eval_return"] == pytest.approx(summary["best_eval_return"])
+    assert meta["xla_flags"] == os.environ.get("XLA_FLAGS", "")  # a replay is exact only under the same flags
     # a fork carries the parent's state, curve and clock into a new directory with new settings
     fork = tmp_path / "fork"
     (out / "summary.json").unlink()  # as after a killed session: the clock comes from the rows

@@ -1,6 +1,7 @@
 """The expert CLI end to end on the cheap env: train, resume, collect demos that load."""
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -42,6 +43,7 @@ def test_expert_trains_resumes_and_collects(tmp_path):
     np.testing.assert_allclose(meta["episode_returns"],
                                [d.episode(i)["reward"].sum() for i in range(3)], rtol=1e-5)
     assert meta["env"] == "point" and "versions" in meta and 128 < meta["expert_env_steps"] <= 928
+    assert meta["xla_flags"] == os.environ.get("XLA_FLAGS", "")  # a replay is exact only under the same flags
     # distinct reset keys: different initial states
     assert len({tuple(d.episode(i)["obs"][0]) for i in range(3)}) == 3
     # inside an episode obs[t+1] == next_obs[t], truncated only at the end
