@@ -36,6 +36,10 @@ def check(name: str) -> dict:
     env = make_env(name)
     b = BatchedEnv(env, 1, 1000)
     d = demos.load(name, num_demos=3, obs_size=b.obs_size, action_size=b.action_size)
+    collected = d.metadata.get("xla_flags")  # XLA's CPU threading changes the floats (results/shipped_demos/xla_threads)
+    if collected is not None and collected != xla_flags():
+        print(f"note: the {name} demo was collected with XLA_FLAGS={collected!r}, this replay runs with "
+              f"{xla_flags()!r}; expect drift", file=sys.stderr)
     rows = []
     for i in range(d.num_episodes):
         e = d.episode(i)
@@ -57,7 +61,7 @@ def check(name: str) -> dict:
     return {"env": name, "obs_size": d.obs_size, "action_size": d.action_size,
             "made_by": d.metadata.get("expert_algo"), "expert_env_steps": d.metadata.get("expert_env_steps"),
             "expert_device": d.metadata.get("device"), "env_kwargs": d.metadata.get("env_kwargs"),
-            "collected_xla_flags": d.metadata.get("xla_flags"), "episodes": rows}
+            "collected_xla_flags": collected, "episodes": rows}
 
 
 def markdown(res: list[dict]) -> str:
@@ -78,10 +82,6 @@ def main():
     p.add_argument("--out", required=True)
     args = p.parse_args()
     res = [check(n) for n in demos.shipped()]
-    for r in res:  # XLA's CPU threading flags change the float results (results/shipped_demos/xla_threads)
-        if r["collected_xla_flags"] is not None and r["collected_xla_flags"] != xla_flags():
-            print(f"note: the {r['env']} demo was collected with XLA_FLAGS={r['collected_xla_flags']!r}, this "
-                  f"replay runs with {xla_flags()!r}; expect drift", file=sys.stderr)
     rec = {"card": f"{jax.devices()[0].device_kind} ({os.cpu_count()} cores)",
            "commit": os.environ.get("TDIL_COMMIT", "unknown"), "command": " ".join(sys.argv),
            "versions": package_versions(), "xla_flags": xla_flags(), "demos": res}
