@@ -1,7 +1,7 @@
 """Ship a run's candidate demo as tdil_jax/demos/ant.{npz,json} with its provenance.
 
 The one-off script that wrote tdil_jax/demos/ant.json (run from the repository root as
-`python bench/results/cpu_ant_ars/ship_demo.py RUN COLLECT_COMMAND` on fork_true_fine_1750;
+`python bench/results/cpu_ant_ars/ship_demo.py RUN COLLECT_COMMAND` on a copy of the state now in fork_true_fine_1750;
 the `xla_flags: ""` field was added afterwards, in 78456c6)."""
 import json, shutil, sys
 run, collect_cmd = sys.argv[1], sys.argv[2]
