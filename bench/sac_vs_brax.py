@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tdil_jax import demos, loop  # noqa: E402
 from tdil_jax.checkpoint import Checkpointer  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
-from tdil_jax.envs import env_kwargs, make_env  # noqa: E402
+from tdil_jax.envs import env_kwargs, task_env  # noqa: E402
 from tdil_jax.expert import collect_demos  # noqa: E402
 from tdil_jax.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
@@ -60,6 +60,7 @@ def steady_rate(points):
 
 def run_ours(args, out: Path, record):
     cfg = make_config(args.env, dict(SETTINGS, total_env_steps=args.ours_steps, seed=args.seed,
+                                     unhealthy_termination=args.form,
                                      chunk_env_steps=25_600, eval_every=51_200,
                                      checkpoint_every=10**9))
     trainer = make_sac_trainer(cfg)
@@ -116,12 +117,12 @@ def _jax_compat_for_brax():
         jax.device_put_replicated = device_put_replicated
 
 
-def run_brax(args, record):
+def run_brax(args, record, path=None):
     _jax_compat_for_brax()
     from brax.training.agents.sac import networks as sac_networks
     from brax.training.agents.sac import train as sac_train
 
-    env = make_env(args.env)
+    env = task_env(make_config(args.env, {"unhealthy_termination": args.form}))
     points, evals = [], []
     t_start = time.time()
 
@@ -131,6 +132,9 @@ def run_brax(args, record):
         if "eval/episode_reward" in metrics:
             evals.append([int(num_steps), t, float(metrics["eval/episode_reward"])])
         print(f"brax: {num_steps} steps {t:.0f}s {metrics.get('eval/episode_reward')}", flush=True)
+        if path is not None:  # a cut-off command still leaves brax's curve so far
+            record["brax"] = {"env_steps": int(num_steps), "wall_clock_s": t, "curve": evals, "partial": True}
+            write_json(path, record)
 
     s = SETTINGS
     sac_train.train(
@@ -155,6 +159,7 @@ def main():
     p.add_argument("--env", default="hopper")
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--form", default="task", help="Config.unhealthy_termination of both runs' env")
     p.add_argument("--ours-steps", type=int, default=3_000_000)
     p.add_argument("--ours-budget-s", type=float, default=None)
     p.add_argument("--brax-steps", type=int, default=1_000_000)
@@ -172,7 +177,7 @@ def main():
     run_ours(args, out, record)
     write_json(path, record)
     if not args.skip_brax:
-        run_brax(args, record)
+        run_brax(args, record, path)
         # eval return at equal env steps: ours at the first eval at or after brax's last
         b_last = record["brax"]["curve"][-1] if record["brax"]["curve"] else None
         if b_last:

@@ -119,6 +119,10 @@ class Config:
         True, "false: the training envs of ant / humanoid run on when the body is unhealthy (brax then "
         "pays the healthy reward only while healthy), a shaping for SAC experts; evaluation, selection "
         "and demos always use the task's terminating env", static=True)
+    unhealthy_termination: str = _f(
+        "task", "task: the registry's form (hopper / walker2d run on when unhealthy, ant / humanoid end); "
+        "train: training episodes end when the body is unhealthy, evaluation keeps the task's form; "
+        "train+eval: both end there (the Gym tasks' form)", static=True)
     # --- imitation algorithm ----------------------------------------------------------------
     algo: str = _f("tdil", "tdil (variants below) | bc | gail | pwil (baselines, tdil_jax/baselines/)",
                    static=True)

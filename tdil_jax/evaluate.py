@@ -26,7 +26,7 @@ import numpy as np
 
 from tdil_jax import algorithms, cli, demos
 from tdil_jax.checkpoint import Checkpointer
-from tdil_jax.envs import BatchedEnv, make_env
+from tdil_jax.envs import BatchedEnv, task_env
 from tdil_jax.io import write_json
 from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.metrics import protocol_names
@@ -144,7 +144,7 @@ def _main(args) -> int:
     if args.episodes <= 0:
         raise cli.UsageError("--episodes must be a positive integer")
     cfg, run = cli.resume_config(args.run_dir)
-    env = make_env(cfg.env)
+    env = task_env(cfg)
     b = BatchedEnv(env, 1, cfg.episode_length)
     sac, params, step = load_selected(run, args.which, cfg, b.obs_size, b.action_size, args.run)
     cfg = run_config(cfg, run, args.run)  # a sweep's run: its own seed and swept value

@@ -125,11 +125,11 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
     return evaluate
 
 
-def protocol_envs(env_name: str, protocols) -> dict:
-    """name -> the env each `reset_noise` protocol resets with (the env at that noise scale)."""
-    from tdil_jax.envs import make_env
+def protocol_envs(cfg, protocols) -> dict:
+    """name -> the env each `reset_noise` protocol resets with (the run's task env at that noise scale)."""
+    from tdil_jax.envs import task_env
 
-    return {p.name: make_env(env_name, reset_noise_scale=p.value) for p in protocols if p.kind == "reset_noise"}
+    return {p.name: task_env(cfg, reset_noise_scale=p.value) for p in protocols if p.kind == "reset_noise"}
 
 
 def make_config_evaluator(cfg, env, policy_fn, score_fn: Optional[Callable] = None, protocols=None,
@@ -141,7 +141,7 @@ def make_config_evaluator(cfg, env, policy_fn, score_fn: Optional[Callable] = No
     ps = parse_all(cfg.eval_protocols if protocols is None else protocols, cfg.episode_length)
     return make_evaluator(env, cfg.eval_episodes if episodes is None else episodes, cfg.episode_length,
                           policy_fn, score_fn=score_fn, random_steps=cfg.eval_random_steps, protocols=ps,
-                          reset_envs=protocol_envs(cfg.env, ps))
+                          reset_envs=protocol_envs(cfg, ps))
 
 
 def collect_episodes(env, policy_fn, actor_params, keys, episode_length: int, timed: bool = False) -> list[dict]:

@@ -17,7 +17,7 @@ from flax import struct
 
 from tdil_jax import buffer as buffer_lib
 from tdil_jax import hparams as hparams_lib
-from tdil_jax.envs import BatchedEnv, EnvState, make_env
+from tdil_jax.envs import BatchedEnv, EnvState, make_env, task_env, train_terminate
 from tdil_jax.hparams import Hparams
 from tdil_jax.rollout import make_config_evaluator, make_env_step, make_prefill
 from tdil_jax.sac import SAC, SACState
@@ -63,9 +63,11 @@ def reduce_chunk_metrics(ms: dict, infos) -> dict:
 
 def make_base(cfg, env=None):
     """Static pieces shared by every trainer: env (the task's: evaluation), batched env
-    (training; without unhealthy termination under `train_terminate=false`), SAC."""
-    env = make_env(cfg.env) if env is None else env
-    train_env = env if cfg.train_terminate else make_env(cfg.env, terminate=False)
+    (training; without unhealthy termination under `train_terminate=false`, with it under
+    `unhealthy_termination`), SAC."""
+    env = task_env(cfg) if env is None else env
+    form = train_terminate(cfg)
+    train_env = env if form is None or cfg.unhealthy_termination == "train+eval" else make_env(cfg.env, terminate=form)
     benv = BatchedEnv(train_env, cfg.num_envs, cfg.episode_length)
     sac = SAC(cfg, benv.obs_size, benv.action_size)
     return env, benv, sac

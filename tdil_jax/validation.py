@@ -78,7 +78,14 @@ def validate(c) -> None:
     from tdil_jax.envs import KNOWN_ENVS  # local import: envs imports nothing from here
 
     need(c.env in KNOWN_ENVS, "env", f"unknown environment; known: {', '.join(KNOWN_ENVS)}")
-    from tdil_jax.envs import TERMINATING_ENVS
+    from tdil_jax.envs import HEALTH_ENVS, TERMINATING_ENVS
+
+    need(c.unhealthy_termination in ("task", "train", "train+eval"), "unhealthy_termination",
+         "known: task, train, train+eval")
+    need(c.unhealthy_termination == "task" or c.env in HEALTH_ENVS, "unhealthy_termination",
+         f"{c.env} has no health condition; train / train+eval apply to {', '.join(HEALTH_ENVS)}")
+    need(c.unhealthy_termination == "task" or c.train_terminate, "unhealthy_termination",
+         "train / train+eval end training episodes when unhealthy, train_terminate=false runs them on: set one")
 
     need(c.train_terminate or c.env in TERMINATING_ENVS, "train_terminate",
          f"{c.env} has no unhealthy termination to switch off; false applies to {', '.join(TERMINATING_ENVS)}")

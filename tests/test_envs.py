@@ -90,3 +90,34 @@ def test_train_terminate_false_trains_on_a_non_terminating_env_and_evaluates_on_
         make_config("hopper", {"train_terminate": False})
     with pytest.raises(UnknownEnvError, match="no unhealthy termination"):
         make_env("halfcheetah", terminate=False)
+
+
+def test_unhealthy_termination_switches_hopper_training_and_evaluation_forms():
+    """`unhealthy_termination`: "train" ends hopper's training episodes when unhealthy and
+    evaluates on the task's running-on form; "train+eval" ends both; the demo check and the
+    reset-noise protocol use the evaluation form; envs without a health condition refuse it."""
+    from tdil_jax.config import ConfigError, make_config
+    from tdil_jax.envs import task_env
+    from tdil_jax.trainer import make_base
+    from tdil_jax.rollout import protocol_envs
+    from tdil_jax.protocols import parse_all
+
+    base = {"num_envs": 2}
+    env, benv, _ = make_base(make_config("hopper", base))
+    assert not env._terminate_when_unhealthy and benv.env is env
+    env, benv, _ = make_base(make_config("hopper", {**base, "unhealthy_termination": "train"}))
+    assert not env._terminate_when_unhealthy and benv.env._terminate_when_unhealthy
+    cfg = make_config("hopper", {**base, "unhealthy_termination": "train+eval"})
+    env, benv, _ = make_base(cfg)
+    assert env._terminate_when_unhealthy and benv.env is env
+    assert task_env(cfg)._terminate_when_unhealthy
+    (noisy,) = protocol_envs(cfg, parse_all(["reset_noise:0.05"], cfg.episode_length)).values()
+    assert noisy._terminate_when_unhealthy and noisy._reset_noise_scale == 0.05
+    with pytest.raises(ConfigError, match="unhealthy_termination.*halfcheetah has no health condition"):
+        make_config("halfcheetah", {"unhealthy_termination": "train"})
+    with pytest.raises(ConfigError, match="unhealthy_termination.*known: task, train, train\\+eval"):
+        make_config("hopper", {"unhealthy_termination": "sometimes"})
+    with pytest.raises(ConfigError, match="unhealthy_termination.*set one"):
+        make_config("ant", {"unhealthy_termination": "train", "train_terminate": False})
+    with pytest.raises(UnknownEnvError, match="no health condition"):
+        make_env("halfcheetah", terminate=True)

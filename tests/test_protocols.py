@@ -60,7 +60,7 @@ def point_eval():
     policy = lambda p, obs: jnp.clip(p * (jnp.asarray([1.0, 1.0]) - obs), -1.0, 1.0)
     ps = protocols.parse_all(["random_start:4", "reset_noise:0.5", "reset_noise:0.05"], 20)
     plain = jax.jit(make_evaluator(env, 3, 20, policy))
-    robust = jax.jit(make_evaluator(env, 3, 20, policy, protocols=ps, reset_envs=protocol_envs("point", ps)))
+    robust = jax.jit(make_evaluator(env, 3, 20, policy, protocols=ps, reset_envs=protocol_envs(make_config("point"), ps)))
     return plain, robust
 
 

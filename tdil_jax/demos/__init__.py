@@ -240,9 +240,9 @@ def load_for(cfg):
     Returns:
       ``(env, demo)``: the env built for the check, so callers need not build it again.
     """
-    from tdil_jax.envs import BatchedEnv, make_env  # deferred: the format itself needs no JAX
+    from tdil_jax.envs import BatchedEnv, task_env  # deferred: the format itself needs no JAX
 
-    env = make_env(cfg.env)
+    env = task_env(cfg)
     b = BatchedEnv(env, 1, cfg.episode_length)
     demo = load(cfg.demo or cfg.env, cfg.num_demos, obs_size=b.obs_size, action_size=b.action_size,
                 env=cfg.env)

@@ -25,6 +25,9 @@ MJX_ENVS: dict[str, dict[str, Any]] = {
 # the tasks whose episodes end when the body is unhealthy (`Config.train_terminate` can switch
 # it off for training)
 TERMINATING_ENVS: tuple[str, ...] = tuple(n for n, kw in MJX_ENVS.items() if kw.get("terminate_when_unhealthy"))
+# the tasks with a health condition at all: their unhealthy termination can be switched either
+# way (`Config.unhealthy_termination` turns it on for hopper / walker2d)
+HEALTH_ENVS: tuple[str, ...] = tuple(n for n, kw in MJX_ENVS.items() if "terminate_when_unhealthy" in kw)
 # environments of this package's own, built by a factory (no settings)
 OWN_ENVS: dict[str, Callable[[], Any]] = {"door": door.AdroitDoor}
 PROBE_ENVS: dict[str, Callable[[], Any]] = {
@@ -50,19 +53,24 @@ def env_kwargs(name: str) -> dict[str, Any]:
 RESET_NOISE_ENVS: tuple[str, ...] = (*MJX_ENVS, "point")
 
 
-def make_env(name: str, reset_noise_scale: float | None = None, terminate: bool = True,
+def make_env(name: str, reset_noise_scale: float | None = None, terminate: bool | None = None,
              ctrl_cost_weight: float | None = None):
     """Builds the environment `name` with the reference settings; `reset_noise_scale` replaces
     the env's own reset noise (only for RESET_NOISE_ENVS; the `reset_noise` protocol);
-    `terminate=False` keeps a TERMINATING_ENVS episode going when the body is unhealthy;
-    `ctrl_cost_weight` replaces a MuJoCo task's action-cost weight (an expert's training shaping)."""
+    `terminate` replaces the registry's unhealthy termination (None: keep it; False keeps a
+    TERMINATING_ENVS episode going when the body is unhealthy, True ends a hopper / walker2d
+    episode there); `ctrl_cost_weight` replaces a MuJoCo task's action-cost weight (an
+    expert's training shaping)."""
     _check(name)
     if ctrl_cost_weight is not None and name not in MJX_ENVS:
         raise UnknownEnvError(f"environment {name!r} has no ctrl_cost_weight to replace "
                               f"(those that have: {', '.join(MJX_ENVS)})")
-    if not terminate and name not in TERMINATING_ENVS:
+    if terminate is False and name not in TERMINATING_ENVS:
         raise UnknownEnvError(f"environment {name!r} has no unhealthy termination to switch off "
                               f"(those that have: {', '.join(TERMINATING_ENVS)})")
+    if terminate and name not in HEALTH_ENVS:
+        raise UnknownEnvError(f"environment {name!r} has no health condition to terminate on "
+                              f"(those that have: {', '.join(HEALTH_ENVS)})")
     noise = {} if reset_noise_scale is None else {"reset_noise_scale": float(reset_noise_scale)}
     if noise and name not in RESET_NOISE_ENVS:
         raise UnknownEnvError(f"environment {name!r} has no reset-noise scale; the reset_noise protocol "
@@ -73,9 +81,23 @@ def make_env(name: str, reset_noise_scale: float | None = None, terminate: bool 
         return OWN_ENVS[name]()
     from brax import envs as brax_envs
 
-    kwargs = {**MJX_ENVS[name], **({} if terminate else {"terminate_when_unhealthy": False}),
+    kwargs = {**MJX_ENVS[name], **({} if terminate is None else {"terminate_when_unhealthy": bool(terminate)}),
               **({} if ctrl_cost_weight is None else {"ctrl_cost_weight": float(ctrl_cost_weight)})}
     return brax_envs.get_environment(name, backend="mjx", **kwargs, **noise)
+
+
+def task_env(cfg, reset_noise_scale: float | None = None):
+    """The env a run of `cfg` is evaluated, selected and compared with its demo on: the
+    registry's, ending when unhealthy under `unhealthy_termination="train+eval"`."""
+    return make_env(cfg.env, reset_noise_scale, terminate=True if cfg.unhealthy_termination == "train+eval" else None)
+
+
+def train_terminate(cfg) -> bool | None:
+    """The `make_env(terminate=)` of a run's training envs: None (the task's form), False under
+    `train_terminate=false`, True under `unhealthy_termination` "train" or "train+eval"."""
+    if not cfg.train_terminate:
+        return False
+    return True if cfg.unhealthy_termination in ("train", "train+eval") else None
 
 
 def _check(name: str) -> None:
@@ -83,5 +105,5 @@ def _check(name: str) -> None:
         raise UnknownEnvError(f"unknown environment {name!r}; known: {', '.join(KNOWN_ENVS)}")
 
 
-__all__ = ["BatchedEnv", "EnvState", "EnvUnavailableError", "KNOWN_ENVS", "RESET_NOISE_ENVS", "UnknownEnvError",
-           "env_kwargs", "make_env", "TERMINATING_ENVS"]
+__all__ = ["BatchedEnv", "EnvState", "EnvUnavailableError", "HEALTH_ENVS", "KNOWN_ENVS", "RESET_NOISE_ENVS",
+           "UnknownEnvError", "env_kwargs", "make_env", "task_env", "train_terminate", "TERMINATING_ENVS"]
