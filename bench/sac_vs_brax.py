@@ -38,6 +38,10 @@ from tdil_jax.trainer import make_sac_trainer  # noqa: E402
 SETTINGS = dict(num_envs=128, batch_size=512, updates_per_env_step=0.5, hidden_sizes=(256, 256, 256),
                 actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4, gamma=0.99, tau=0.005, warmup_steps=8192,
                 buffer_size=1_000_000, eval_episodes=10, episode_length=1000)
+# --sizes textbook: the C-physics hopper expert's SAC (bench/sac_backbone.py's TEXTBOOK), for the
+# CPU backbone parity of issue 44: one env, batch 256, 2 x 256, one update per env step
+TEXTBOOK = dict(SETTINGS, num_envs=1, batch_size=256, updates_per_env_step=1.0, hidden_sizes=(256, 256),
+                warmup_steps=5000, eval_episodes=5)
 
 
 def commit() -> str:
@@ -117,7 +121,7 @@ def _jax_compat_for_brax():
         jax.device_put_replicated = device_put_replicated
 
 
-def run_brax(args, record, path=None):
+def run_brax(args, record, path=None, key="brax"):
     _jax_compat_for_brax()
     from brax.training.agents.sac import networks as sac_networks
     from brax.training.agents.sac import train as sac_train
@@ -133,7 +137,8 @@ def run_brax(args, record, path=None):
             evals.append([int(num_steps), t, float(metrics["eval/episode_reward"])])
         print(f"brax: {num_steps} steps {t:.0f}s {metrics.get('eval/episode_reward')}", flush=True)
         if path is not None:  # a cut-off command still leaves brax's curve so far
-            record["brax"] = {"env_steps": int(num_steps), "wall_clock_s": t, "curve": evals, "partial": True}
+            record[key] = {"env_steps": int(num_steps), "wall_clock_s": t, "curve": evals, "partial": True,
+                           "seed": args.seed}
             write_json(path, record)
 
     s = SETTINGS
@@ -147,7 +152,8 @@ def run_brax(args, record, path=None):
         network_factory=functools.partial(sac_networks.make_sac_networks,
                                           hidden_layer_sizes=s["hidden_sizes"]),
         progress_fn=progress)
-    record["brax"] = {"env_steps": points[-1][0] if points else 0, "wall_clock_s": time.time() - t_start,
+    record[key] = {"env_steps": points[-1][0] if points else 0, "wall_clock_s": time.time() - t_start,
+                      "seed": args.seed,
                       "first_progress_s_incl_compile": points[0][1] if points else None,
                       "env_steps_per_s": steady_rate(points),
                       "updates_per_s": steady_rate(points) * s["updates_per_env_step"],
@@ -166,6 +172,10 @@ def main():
     p.add_argument("--brax-evals", type=int, default=11)
     p.add_argument("--collect", type=int, default=0)
     p.add_argument("--skip-brax", action="store_true")
+    p.add_argument("--sizes", choices=("gpu", "textbook"), default="gpu",
+                   help="gpu: 128 envs, batch 512 (the default); textbook: one env, batch 256 (CPU parity)")
+    p.add_argument("--brax-only-seeds", type=int, default=0, metavar="K",
+                   help="skip our run; brax alone for seeds --seed .. --seed + K-1, one after another")
     p.add_argument("--run-dir", default=None, help="where our run keeps checkpoints (default: OUT/ours_run)")
     args = p.parse_args()
     out = Path(args.out)
@@ -173,7 +183,19 @@ def main():
     record = {"card": jax.devices()[0].device_kind, "commit": commit(), "command": " ".join(sys.argv),
               "versions": package_versions(), "settings": {k: list(v) if isinstance(v, tuple) else v
                                                            for k, v in SETTINGS.items()}}
+    if args.sizes == "textbook":
+        SETTINGS.clear()
+        SETTINGS.update(TEXTBOOK)
+        record["settings"] = {k: list(v) if isinstance(v, tuple) else v for k, v in SETTINGS.items()}
+    record["form"] = args.form
     path = out / f"sac_vs_brax_{args.env}.json"
+    if args.brax_only_seeds:
+        first = args.seed
+        for i in range(args.brax_only_seeds):
+            args.seed = first + i
+            run_brax(args, record, path, key=f"brax_seed{args.seed}")
+            write_json(path, record)
+        return
     run_ours(args, out, record)
     write_json(path, record)
     if not args.skip_brax:

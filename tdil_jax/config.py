@@ -161,10 +161,17 @@ class Config:
     fixed_alpha: float = _hp(-1.0, "> 0: a fixed entropy temperature (the authors' README gives one "
                              "per task, hopper log alpha = -4.6); -1: learned (docs/DESIGN.md §6)", ("tdil",),
                              switch=True)
-    q_start: float = _hp(0.0, "> 0: the Q term enters the actor loss only after this many gradient updates "
-                         "(before, the actor steps on BC and the entropy term alone while D_hat and the "
-                         "critic learn from the BC policy's data: a BC warm start); 0: from the first "
-                         "update (the paper)", ("tdil",), switch=True)
+    q_start: float = _hp(0.0, "> 0: SAC's actor loss (alpha log pi - Q) enters only after this many gradient "
+                         "updates; before, the actor learns from BC alone and alpha stays at its value while "
+                         "D_hat and the critic learn from the BC policy's data (a BC warm start, "
+                         "tdil_jax/levers.py); 0: from the first update (the paper)", ("tdil",), switch=True)
+    bc_own_optimizer: bool = _f(False, "true: step 7's BC step has an Adam state of its own (learning rate "
+                                "bc_lr) instead of sharing the actor's with step 4 (the paper's code)", static=True)
+    bc_lr: float = _lr(3e-4, "learning rate of BC's own Adam (bc_own_optimizer)", ("tdil",),
+                       when=("bc_own_optimizer", "BC shares the actor's optimiser; set bc_own_optimizer=true"))
+    actor_out_scale: float = _f(1.0, "the actor's output layer's initial kernel is Flax's default times this "
+                                "(e.g. 0.01, small as in PyTorch-style inits, so the initial mean actions sit "
+                                "near 0, where tanh is not saturated); 1: Flax's default", static=True)
     reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.rewards)", static=True)
     relabel_every: int = _f(
         0, "0: every sampled batch is relabelled from D_hat (the reference). K > 0: amortised: "

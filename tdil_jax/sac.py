@@ -5,11 +5,9 @@ Losses (Haarnoja et al., 2018):
   critic  L_Q  = 1/2 sum_i E[(Q_i(s,a) - y)^2],  y = r + gamma (1 - d) (min_i Qbar_i(s',a') - alpha log pi(a'|s'))
   actor   L_pi = E[alpha log pi(a|s) - min_i Q_i(s,a)],  a ~ pi(.|s)
   alpha   L_a  = E[-log alpha (log pi(a|s) + H_target)],  H_target = -|A|
-Optional levers a learner may pass (issue 28; left out, the losses are exactly the
-above): a fixed `alpha` instead of exp(log alpha) (the authors' per-task temperature),
-`q_norm` = c, which scales L_pi by c / mean|Q| (detached; TD3+BC's lambda, Fujimoto & Gu
-2021) so a BC step beside it is not swamped by Q's scale, and `q_weight`, a 0/1 gate on
-L_pi's Q term (a BC warm start).
+A learner that changes L_pi (TDIL's levers, tdil_jax/levers.py) composes it from
+`actor_terms` and steps it with `actor_step` / `alpha_step`; `critic_step` takes the
+learner's reward and, optionally, a temperature other than exp(log alpha).
 Learning rates sit in the optimiser states (`optax.inject_hyperparams`; each state field is
 declared with the Config field it holds, `hparams.opt_state_of`) and gamma, tau in `hp`, the
 run's `Hparams`, so a sweep may vmap over them without recompiling.
@@ -25,7 +23,7 @@ import optax
 from flax import struct
 
 from tdil_jax.hparams import Hparams, opt_state_of
-from tdil_jax.networks import Actor, TwinCritic, deterministic_action, sample_action
+from tdil_jax.networks import MLP, Actor, TwinCritic, deterministic_action, sample_action
 from tdil_jax.types import Transition
 
 
@@ -52,10 +50,32 @@ def grad_step(loss_fn, params, opt_state, optimizer, *args):
     return optax.apply_updates(params, updates), opt_state, loss, aux
 
 
-def _wmean(x, w):
+def wmean(x, w):
+    """The mean of `x`, weighted by `w` (None: equally)."""
     if w is None:
         return jnp.mean(x)
     return jnp.sum(w * x) / jnp.maximum(jnp.sum(w), 1.0)
+
+
+def policy_aux(logp, mean, log_std, weights=None) -> dict:
+    """What the policy's entropy is made of: mean log pi, its Gaussian's width, and the share of
+    mean actions pinned at the tanh's ends (where a BC gradient through tanh vanishes)."""
+    return {"logp": wmean(logp, weights), "log_std": wmean(jnp.mean(log_std, -1), weights),
+            "saturation": wmean(jnp.mean(jnp.abs(deterministic_action(mean)) > 0.99, -1), weights)}
+
+
+def scale_output_kernel(actor_params, scale: float):
+    """The actor's params with its output layer's kernel times `scale` (`Config.actor_out_scale`)."""
+    mlp = actor_params["params"]["MLP_0"]
+    last = MLP.layer_name(len(mlp) - 1)
+    out = {**mlp, last: {**mlp[last], "kernel": mlp[last]["kernel"] * scale}}
+    return {**actor_params, "params": {**actor_params["params"], "MLP_0": out}}
+
+
+def actor_metrics(loss, alpha, aux) -> dict:
+    """The logged metrics of an actor + temperature step."""
+    return {"actor_loss": loss, "alpha": alpha, "entropy": -aux["logp"], "policy_log_std": aux["log_std"],
+            "action_saturation": aux["saturation"], **({"bc_mse": aux["bc_mse"]} if "bc_mse" in aux else {})}
 
 
 class SAC:
@@ -74,12 +94,15 @@ class SAC:
         self.target_entropy = -cfg.target_entropy_scale * action_size
         self.bootstrap_terminal = cfg.bootstrap_terminal
         self.init_alpha = cfg.init_alpha
+        self.actor_out_scale = cfg.actor_out_scale
 
     def init(self, key: jax.Array) -> SACState:
         k_actor, k_critic = jax.random.split(key)
         obs = jnp.zeros((1, self.obs_size))
         act = jnp.zeros((1, self.action_size))
         actor_params = self.actor.init(k_actor, obs)
+        if self.actor_out_scale != 1.0:
+            actor_params = scale_output_kernel(actor_params, self.actor_out_scale)
         critic_params = self.critic.init(k_critic, obs, act)
         log_alpha = jnp.log(jnp.float32(self.init_alpha))
         return SACState(actor_params=actor_params, critic_params=critic_params,
@@ -111,28 +134,18 @@ class SAC:
         loss = 0.5 * jnp.sum(jnp.mean((q - y[:, None]) ** 2, axis=0))
         return loss, {"q": jnp.mean(q), "target_q": jnp.mean(y)}
 
-    def actor_loss(self, actor_params, critic_params, alpha, obs, key, weights, q_norm=None, bc=None,
-                   q_weight=None):
-        """L_pi on `obs`, each state weighted by `weights` (None: equally); `q_weight` (0 or 1,
-        None: 1) multiplies its Q term (the q_start lever's gate). `q_norm` = c > 0
-        scales it by c / mean|Q| (detached), TD3+BC's lambda; c = 0 or None leaves it as is.
-        `bc` = (expert obs, expert actions, weight) adds weight x the BC loss in the same
-        step (TD3+BC's form) instead of a separate BC step."""
+    def actor_terms(self, actor_params, critic_params, obs, key):
+        """The per-state parts of L_pi for a ~ pi(.|s): (log pi(a|s) [B], min_i Q_i(s, a) [B],
+        (mean, log_std)), so a learner can weight, gate or rescale them (tdil_jax/levers.py)."""
         mean, log_std = self.actor.apply(actor_params, obs)
         a, logp = sample_action(mean, log_std, key)
         q = jnp.min(self.critic.apply(critic_params, obs, a), -1)
-        loss = _wmean(alpha * logp - (q if q_weight is None else q_weight * q), weights)
-        if q_norm is not None:
-            mean_abs_q = jax.lax.stop_gradient(_wmean(jnp.abs(q), weights))
-            loss = loss * jnp.where(q_norm > 0, q_norm / jnp.maximum(mean_abs_q, 1e-6), 1.0)
-        # what the policy's entropy is made of: its Gaussian's width, and the share of mean
-        # actions pinned at the tanh's ends (where a BC gradient through tanh vanishes)
-        aux = {"logp": _wmean(logp, weights), "log_std": _wmean(jnp.mean(log_std, -1), weights),
-               "saturation": _wmean(jnp.mean(jnp.abs(deterministic_action(mean)) > 0.99, -1), weights)}
-        if bc is not None:
-            l_bc, m_bc = self.bc_loss(actor_params, *bc)
-            loss, aux = loss + l_bc, {**aux, **m_bc}
-        return loss, aux
+        return logp, q, (mean, log_std)
+
+    def actor_loss(self, actor_params, critic_params, alpha, obs, key):
+        """L_pi on `obs`, and what the policy's entropy is made of (`policy_aux`)."""
+        logp, q, (mean, log_std) = self.actor_terms(actor_params, critic_params, obs, key)
+        return jnp.mean(alpha * logp - q), policy_aux(logp, mean, log_std)
 
     def alpha_loss(self, log_alpha, logp):
         """L_a from the actor step's mean log-probability."""
@@ -148,22 +161,22 @@ class SAC:
                                            alpha, batch, reward, key, hp["gamma"])
         return sac.replace(critic_params=params, critic_opt_state=opt), {"critic_loss": loss, **aux}
 
-    def actor_alpha_step(self, sac: SACState, obs, key, weights=None, alpha=None, q_norm=None, bc=None,
-                         q_weight=None):
-        """Actor step, then the temperature step on the same states' log-probabilities.
-        `alpha` as in `critic_step` (log alpha is still stepped, unused); `q_norm`, `bc` and
-        `q_weight` as in `actor_loss`."""
-        use_alpha = jnp.exp(sac.log_alpha) if alpha is None else alpha
-        params, opt, loss, aux = grad_step(self.actor_loss, sac.actor_params, sac.actor_opt_state,
-                                           self.actor_opt, sac.critic_params, use_alpha, obs,
-                                           key, weights, q_norm, bc, q_weight)
-        log_alpha, a_opt, a_loss, _ = grad_step(self.alpha_loss, sac.log_alpha, sac.alpha_opt_state,
-                                                self.alpha_opt, aux["logp"])
-        sac = sac.replace(actor_params=params, actor_opt_state=opt, log_alpha=log_alpha,
-                          alpha_opt_state=a_opt)
-        return sac, {"actor_loss": loss, "alpha": jnp.exp(log_alpha) if alpha is None else alpha,
-                     "entropy": -aux["logp"], "policy_log_std": aux["log_std"], "action_saturation": aux["saturation"],
-                     **({"bc_mse": aux["bc_mse"]} if bc is not None else {})}
+    def actor_step(self, sac: SACState, loss_fn, *args):
+        """One actor step on `loss_fn(actor_params, *args) -> (loss, aux)` (`actor_loss`, or a
+        learner's composition of `actor_terms`): (state, loss, aux)."""
+        params, opt, loss, aux = grad_step(loss_fn, sac.actor_params, sac.actor_opt_state, self.actor_opt, *args)
+        return sac.replace(actor_params=params, actor_opt_state=opt), loss, aux
+
+    def alpha_step(self, sac: SACState, logp) -> SACState:
+        """The temperature step on an actor step's mean log-probability."""
+        log_alpha, a_opt, _, _ = grad_step(self.alpha_loss, sac.log_alpha, sac.alpha_opt_state, self.alpha_opt, logp)
+        return sac.replace(log_alpha=log_alpha, alpha_opt_state=a_opt)
+
+    def actor_alpha_step(self, sac: SACState, obs, key):
+        """Actor step, then the temperature step on the same states' log-probabilities."""
+        sac, loss, aux = self.actor_step(sac, self.actor_loss, sac.critic_params, jnp.exp(sac.log_alpha), obs, key)
+        sac = self.alpha_step(sac, aux["logp"])
+        return sac, actor_metrics(loss, jnp.exp(sac.log_alpha), aux)
 
     def bc_loss(self, actor_params, obs, action, weight):
         mean, _ = self.actor.apply(actor_params, obs)

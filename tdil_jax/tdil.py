@@ -24,10 +24,11 @@ from tdil_jax import algorithms
 from tdil_jax import buffer as buffer_lib
 from tdil_jax import discriminator as disc_lib
 from tdil_jax import hparams as hparams_lib
+from tdil_jax import levers
 from tdil_jax import rewards as rewards_lib
 from tdil_jax.validation import VARIANTS
 from tdil_jax.hparams import Hparams, opt_state_of
-from tdil_jax.networks import PairDiscriminator
+from tdil_jax.networks import Actor, PairDiscriminator
 from tdil_jax.rollout import make_config_evaluator
 from tdil_jax.sac import adam, grad_step
 from tdil_jax.trainer import Trainer, TrainState, UpdateCarry, build_trainer, make_base
@@ -45,6 +46,7 @@ class TDILState:
     disc_opt_state: Any = opt_state_of("disc_lr")
     gail_params: Any
     gail_opt_state: Any = opt_state_of("gail_lr")   # None when beta = 0 (no GAIL discriminator)
+    bc_opt_state: Any = opt_state_of("bc_lr")       # BC's own Adam state (the bc_own_optimizer lever; else None)
     expert: ExpertData
     expert_reward: Any = None   # [N] stored R_TDIL of the demo's next states (relabel_every > 0)
     updates: Any = None         # int32 gradient updates done (the q_start lever only)
@@ -68,6 +70,8 @@ class TDIL:
         self.use_relative = cfg.relative_reward > 0
         self.use_fixed_alpha = cfg.fixed_alpha > 0
         self.use_q_start = cfg.q_start > 0
+        self.bc_opt = adam(cfg.bc_lr) if cfg.bc_own_optimizer else None
+        self.actor_template = Actor(tuple(cfg.hidden_sizes), action_size)   # BC's own optimiser's shapes
         self.obs_size, self.action_size = obs_size, action_size
 
     def logit(self, params, x, y):
@@ -75,13 +79,6 @@ class TDIL:
 
     def gail_logit(self, params, s, a):
         return self.gail.apply(params, s, a)
-
-    def alpha(self, sac_state, hp):
-        """The temperature SAC's steps use: None (SAC's own exp(log alpha)), or with the
-        fixed-alpha lever switched on, `hp["fixed_alpha"]` where it is > 0."""
-        if not self.use_fixed_alpha:
-            return None
-        return jnp.where(hp["fixed_alpha"] > 0, hp["fixed_alpha"], jnp.exp(sac_state.log_alpha))
 
     def hparams(self) -> Hparams:
         """The config's own `Hparams` (a single run's, unswept)."""
@@ -98,7 +95,9 @@ class TDIL:
                          gail_opt_state=self.gail_opt.init(gail_params) if self.use_gail else None,
                          expert=expert,
                          expert_reward=jnp.zeros((expert.obs.shape[0],)) if amortised else None,
-                         updates=jnp.int32(0) if self.use_q_start else None)
+                         updates=jnp.int32(0) if self.use_q_start else None,
+                         bc_opt_state=None if self.bc_opt is None else self.bc_opt.init(
+                             self.actor_template.init(k_td, obs)))
 
     def weights(self, hp):
         """w_k of R_tot (multi-step) from the run's hparams; None for one-step TDIL."""
@@ -230,19 +229,18 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
             rt_agent, rt_expert = rewards_lib.relative(rt_agent, rt_expert, hp["relative_reward"])
         r_agent = tdil.reward(t, agent, hp, r_tdil=rt_agent)   # with a fresh R_IRL when beta > 0
         r_expert = tdil.reward(t, expert, hp, r_tdil=rt_expert)
-        alpha = tdil.alpha(sac_state, hp)
-        # 4. actor + alpha on filtered agent states (with the q_start lever: without the Q term
-        # for the first q_start updates)
+        alpha = levers.temperature(sac_state, hp, tdil.use_fixed_alpha)   # (lever) None: SAC's own
+        # 4. actor + alpha on filtered agent states
         keep = rewards_lib.actor_filter_mask(r_agent, r_expert, hp["actor_filter"])
-        q_weight = None
-        if tdil.use_q_start:
-            q_weight = (t.updates >= hp["q_start"]).astype(jnp.float32)
+        gate = None
+        if tdil.use_q_start:  # (lever) a BC warm start: SAC's actor loss and alpha off for q_start updates
+            gate = (t.updates >= hp["q_start"]).astype(jnp.float32)
             t = t.replace(updates=t.updates + 1)
-            m["actor_q_on"] = q_weight
+            m["actor_q_on"] = gate
         bc_in_actor = (expert.obs, expert.action, hp["bc_weight"]) if tdil.use_bc and cfg.bc_in_actor else None
-        sac_state, m_a = sac.actor_alpha_step(sac_state, agent.obs, k_actor, weights=keep, alpha=alpha,
-                                              q_norm=hp["q_norm"] if tdil.use_q_norm else None, bc=bc_in_actor,
-                                              q_weight=q_weight)
+        sac_state, m_a = levers.actor_alpha_step(sac, sac_state, agent.obs, k_actor, keep, alpha=alpha,
+                                                 q_norm=hp["q_norm"] if tdil.use_q_norm else None,
+                                                 bc=bc_in_actor, gate=gate)
         # 5-6. critic on agent batch, then on expert batch
         sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent, alpha=alpha)
         if cfg.expert_critic_step:
@@ -250,7 +248,12 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
             m["expert_critic_loss"] = m_ce["critic_loss"]
         # 7. BC (in step 4's loss instead with the bc_in_actor lever)
         if tdil.use_bc and not cfg.bc_in_actor:
-            sac_state, m_bc = sac.bc_step(sac_state, expert.obs, expert.action, hp["bc_weight"])
+            if tdil.bc_opt is None:
+                sac_state, m_bc = sac.bc_step(sac_state, expert.obs, expert.action, hp["bc_weight"])
+            else:  # (lever) BC's own Adam state
+                params, bc_opt, _, m_bc = grad_step(sac.bc_loss, sac_state.actor_params, t.bc_opt_state, tdil.bc_opt,
+                                                    expert.obs, expert.action, hp["bc_weight"])
+                sac_state, t = sac_state.replace(actor_params=params), t.replace(bc_opt_state=bc_opt)
             m.update(m_bc)
         # 8. critic target
         sac_state = sac.target_update(sac_state, hp)

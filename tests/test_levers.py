@@ -3,6 +3,7 @@ with the rest. Off, the program is the paper's bit for bit (tests/test_reference
 pins that: its configs have every lever off)."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -41,21 +42,61 @@ def test_levers_act_per_run_in_one_program(lever_runs):
     assert np.all(q_on[0] == 1.0) and np.all(q_on[1] == 0.0)               # the q_start gate
 
 
-def test_q_start_gate_removes_the_critic_from_the_actor_loss():
-    """With the gate at 0 the actor loss is alpha log pi alone: another critic gives the same
-    loss; with the gate at 1 it does not."""
+def test_q_start_gate_freezes_the_temperature_and_leaves_bc_alone():
+    """Gated (q_start): the actor step moves neither alpha nor its optimiser, nor the actor
+    unless BC is inside the step, where it is BC's step alone; open, it is SAC's actor step."""
+    from tdil_jax import levers
     from tdil_jax.sac import SAC
 
-    cfg = tiny_tdil()
-    sac = SAC(cfg, 2, 2)
-    s0, s1 = sac.init(jax.random.PRNGKey(0)), sac.init(jax.random.PRNGKey(1))
+    sac = SAC(tiny_tdil(), 2, 2)
+    s = sac.init(jax.random.PRNGKey(0))
     obs, key = jax.random.normal(jax.random.PRNGKey(2), (8, 2)), jax.random.PRNGKey(3)
+    bc = (obs, jnp.tanh(obs), jnp.float32(1.0))
+    same = lambda a, b: all(np.array_equal(x, y) for x, y in zip(jax.tree_util.tree_leaves(a),
+                                                                  jax.tree_util.tree_leaves(b)))
+    shut, _ = levers.actor_alpha_step(sac, s, obs, key, None, gate=jnp.float32(0.0))
+    assert same(shut, s)
+    shut_bc, m = levers.actor_alpha_step(sac, s, obs, key, None, bc=bc, gate=jnp.float32(0.0))
+    assert same((shut_bc.log_alpha, shut_bc.alpha_opt_state), (s.log_alpha, s.alpha_opt_state))
+    bc_only, _, _ = sac.actor_step(s, sac.bc_loss, *bc)
+    assert same((shut_bc.actor_params, shut_bc.actor_opt_state), (bc_only.actor_params, bc_only.actor_opt_state))
+    assert not same(shut_bc.actor_params, s.actor_params) and "bc_mse" in m
+    opened, _ = levers.actor_alpha_step(sac, s, obs, key, None, gate=jnp.float32(1.0))
+    plain, _ = sac.actor_alpha_step(s, obs, key)
+    for a, b in zip(jax.tree_util.tree_leaves(opened), jax.tree_util.tree_leaves(plain)):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
-    def loss(critic, gate):
-        return sac.actor_loss(s0.actor_params, critic, 0.3, obs, key, None, q_weight=gate)[0]
 
-    np.testing.assert_allclose(loss(s0.critic_params, 0.0), loss(s1.critic_params, 0.0), rtol=1e-6)
-    assert abs(float(loss(s0.critic_params, 1.0)) - float(loss(s1.critic_params, 1.0))) > 1e-4
+def test_q_start_keeps_alpha_at_its_initial_value_while_gated(point_demo_path):
+    """The repaired warm start in a TDIL+BC program: while gated, alpha stays at init_alpha
+    (before the repair it fell by the learning rate every update, to ~0 by the gate's end)."""
+    demo = demos.load(point_demo_path, 1, obs_size=2, action_size=2)
+    tr = make_tdil_trainer(tiny_tdil(q_start=1e9), demo)
+    _, m = tr.train_chunk(tr.prefill(tr.init(jax.random.PRNGKey(0))))
+    assert float(m["alpha"]) == 1.0 and float(m["actor_q_on"]) == 0.0
+
+
+def test_actor_out_scale_and_bc_own_optimizer(point_demo_path):
+    """actor_out_scale shrinks only the actor's output kernel at init; bc_own_optimizer gives
+    step 7 an Adam state of its own, and the actor's optimiser then counts only step 4."""
+    from tdil_jax.sac import SAC
+
+    p1 = SAC(tiny_tdil(), 2, 2).init(jax.random.PRNGKey(0)).actor_params["params"]["MLP_0"]
+    p2 = SAC(tiny_tdil(actor_out_scale=0.01), 2, 2).init(jax.random.PRNGKey(0)).actor_params["params"]["MLP_0"]
+    last = sorted(p1)[-1]
+    np.testing.assert_allclose(p2[last]["kernel"], 0.01 * p1[last]["kernel"], rtol=1e-6)
+    assert all(np.array_equal(p1[k]["kernel"], p2[k]["kernel"]) for k in p1 if k != last)
+    demo = demos.load(point_demo_path, 1, obs_size=2, action_size=2)
+    tr = make_tdil_trainer(tiny_tdil(bc_own_optimizer=True), demo)
+    s0 = tr.prefill(tr.init(jax.random.PRNGKey(0)))
+    g0 = int(s0.grad_steps)          # read before the chunk donates s0
+    s1, m = tr.train_chunk(s0)
+    updates = int(s1.grad_steps) - g0
+    assert int(s1.extra.bc_opt_state.inner_state[0].count) == updates   # Adam's step counter
+    assert int(s1.sac.actor_opt_state.inner_state[0].count) == updates  # step 4 alone, not 2 x updates
+    assert np.isfinite(float(m["bc_mse"]))
+    with pytest.raises(ConfigError, match="bc_own_optimizer"):
+        tiny_tdil(algo="bc", bc_own_optimizer=True)
 
 
 def test_lever_values_are_validated():

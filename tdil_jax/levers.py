@@ -1,0 +1,68 @@
+"""TDIL's levers beyond the paper (issues 28 and 44), composed around SAC's own steps so that
+tdil_jax/sac.py stays plain SAC. Each lever is in the program only when its config switch is on;
+off, the step is the paper's bit for bit (tests/test_reference_streams.py).
+
+  fixed_alpha      the authors' per-task temperature instead of the learned one
+  q_norm = c       L_pi scaled by c / mean|Q| (detached; TD3+BC's lambda, Fujimoto & Gu 2021)
+  bc_in_actor      the BC loss inside the actor step (TD3+BC's form) instead of a step of its own
+  q_start = N      a BC warm start: for the first N updates the actor's SAC loss (alpha log pi - Q)
+                   is gated off and the temperature is frozen at its value (neither the alpha step
+                   nor the entropy term acts); then the paper's loss
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+
+from tdil_jax.sac import SAC, SACState, actor_metrics, policy_aux, wmean
+
+
+def temperature(sac_state: SACState, hp, fixed: bool):
+    """The temperature SAC's steps use: None (SAC's own exp(log alpha)), or with the fixed-alpha
+    lever switched on, `hp["fixed_alpha"]` where it is > 0."""
+    if not fixed:
+        return None
+    return jnp.where(hp["fixed_alpha"] > 0, hp["fixed_alpha"], jnp.exp(sac_state.log_alpha))
+
+
+def actor_loss(sac: SAC, actor_params, critic_params, alpha, obs, key, weights, q_norm=None, bc=None,
+               gate=None):
+    """L_pi on `obs`, each state weighted by `weights` (the actor filter's mask); `q_norm`
+    (> 0) rescales it by q_norm / mean|Q|; `gate` (0 or 1) multiplies it (q_start); `bc` =
+    (expert obs, expert actions, weight) adds weight x the BC loss."""
+    logp, q, (mean, log_std) = sac.actor_terms(actor_params, critic_params, obs, key)
+    loss = wmean(alpha * logp - q, weights)
+    if q_norm is not None:
+        mean_abs_q = jax.lax.stop_gradient(wmean(jnp.abs(q), weights))
+        loss = loss * jnp.where(q_norm > 0, q_norm / jnp.maximum(mean_abs_q, 1e-6), 1.0)
+    if gate is not None:
+        loss = gate * loss
+    aux = policy_aux(logp, mean, log_std, weights)
+    if bc is not None:
+        l_bc, m_bc = sac.bc_loss(actor_params, *bc)
+        loss, aux = loss + l_bc, {**aux, **m_bc}
+    return loss, aux
+
+
+def _where_tree(on, new, old):
+    return jax.tree_util.tree_map(lambda n, o: jnp.where(on, n, o), new, old)
+
+
+def actor_alpha_step(sac: SAC, s: SACState, obs, key, weights, alpha: Optional[jax.Array] = None,
+                     q_norm=None, bc=None, gate=None):
+    """SAC's actor step and temperature step with the levers: `alpha` (fixed) replaces exp(log
+    alpha) in L_pi (log alpha is still stepped, unused); while `gate` is 0 the temperature and
+    its optimiser keep their values, and so do the actor and its optimiser unless BC is inside
+    the step (then the step is BC's alone)."""
+    use_alpha = jnp.exp(s.log_alpha) if alpha is None else alpha
+    new, loss, aux = sac.actor_step(s, lambda p, *a: actor_loss(sac, p, *a), s.critic_params, use_alpha, obs,
+                                    key, weights, q_norm, bc, gate)
+    new = sac.alpha_step(new, aux["logp"])
+    if gate is not None:
+        on = gate > 0
+        frozen = ("log_alpha", "alpha_opt_state") + (("actor_params", "actor_opt_state") if bc is None else ())
+        new = new.replace(**{f: _where_tree(on, getattr(new, f), getattr(s, f)) for f in frozen})
+    return new, actor_metrics(loss, jnp.exp(new.log_alpha) if alpha is None else alpha, aux)
