@@ -153,7 +153,10 @@ def check_writable(out: Path) -> None:
 
 
 def main_guard(fn: Callable[[], int | None], debug: bool) -> int:
-    """Runs `fn`, turning the product's own errors into one line on stderr and exit code 2."""
+    """Runs `fn`, turning the product's own errors into one line on stderr and exit code 2; brax's
+    maintenance notice is hidden unless `debug` (every CLI goes through here)."""
+    if not debug:
+        quiet_library_warnings()
     from tdil_jax.demos import DemoError
     from tdil_jax.envs import EnvUnavailableError, UnknownEnvError
     from tdil_jax.rundir import RunDirError

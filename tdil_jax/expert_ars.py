@@ -96,7 +96,6 @@ def main(argv=None) -> int:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     args = p.parse_args(argv)
-    cli.quiet_library_warnings()
     return cli.main_guard(lambda: _main(args, argv), args.debug)
 
 

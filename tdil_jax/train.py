@@ -108,8 +108,6 @@ def main(argv=None) -> int:
     p.add_argument("--distributed", action="store_true",
                    help="call jax.distributed.initialize() first (multi-process / SLURM launches)")
     args = p.parse_args(argv)
-    if not args.debug:
-        cli.quiet_library_warnings()
     return cli.main_guard(lambda: _main(args), args.debug)
 
 

@@ -20,3 +20,16 @@ def test_importing_the_package_prints_nothing():
     assert p.returncode == 0, p.stderr
     assert "Failed to import" not in p.stdout + p.stderr
     assert p.stdout == ""
+
+
+def test_no_cli_prints_brax_maintenance_notice(tmp_path):
+    """Each CLI that builds a MuJoCo env (here: hopper, refused after the env is built, for an
+    --out that is a file) shows its one error line, not brax's UserWarning."""
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    for module in ("tdil_jax.expert", "tdil_jax.train"):
+        p = subprocess.run([sys.executable, "-m", module, "--env", "hopper", "--out", str(blocker / "run")],
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 2, (module, p.stderr)
+        assert "Brax System" not in p.stderr and "UserWarning" not in p.stderr, (module, p.stderr)
+        assert p.stderr.strip().count("\n") == 0 and p.stderr.startswith("error:"), (module, p.stderr)
