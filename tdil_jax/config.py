@@ -96,6 +96,9 @@ class Config:
     episode_length: int = _f(1000, "steps before an episode is truncated", static=True)
     warmup_steps: int = _f(2000, "environment steps from the untrained stochastic policy before updates",
                            static=True)
+    warmup_actions: str = _f("policy", "the warm-up's actions: policy (the untrained stochastic policy's, as "
+                             "brax's SAC) | uniform (uniform in [-1, 1], as the C-physics hopper expert's SAC)",
+                             static=True)
     checkpoint_every: int = _f(100_000, "environment steps between full-state checkpoints", static=True)
     keep_checkpoints: int = _f(3, "how many full-state checkpoints to keep", static=True)
     checkpoint_buffer: bool = _f(True, "include the replay buffer in full-state checkpoints (exact "

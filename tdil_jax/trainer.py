@@ -116,7 +116,8 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, learne
     G, K = cfg.updates_per_iteration, cfg.iterations_per_chunk
     hparams = hparams_lib.build(cfg, learner)
     env_step = make_env_step(benv, sac.act, on_transition)
-    warmup = make_prefill(env_step, cfg.warmup_iterations)
+    warmup_act = sac.act if cfg.warmup_actions == "policy" else uniform_actions(benv.action_size)
+    warmup = make_prefill(make_env_step(benv, warmup_act, on_transition), cfg.warmup_iterations)
 
     def train_step(state: TrainState, iteration):
         key, k_env, k_update = jax.random.split(state.key, 3)
@@ -163,6 +164,15 @@ def build_trainer(cfg, env, benv: BatchedEnv, sac: SAC, update: UpdateFn, learne
                    train_chunk_from=train_chunk_from,
                    **({} if keep is None else {"selected": lambda state: {"actor": state.sac.actor_params,
                                                                          **keep(state.extra)}}))
+
+
+def uniform_actions(action_size: int):
+    """act(params, obs, key) -> uniform random actions in [-1, 1] (`warmup_actions="uniform"`)."""
+
+    def act(params, obs, key):
+        return jax.random.uniform(key, obs.shape[:-1] + (action_size,), minval=-1.0, maxval=1.0)
+
+    return act
 
 
 def iterations_done(cfg, env_steps):

@@ -66,3 +66,23 @@ def test_chunks_traced_once(const_run):
     for _ in range(2):
         s, _ = tr.train_chunk(s)
     assert tr.train_chunk._cache_size() == 1
+
+
+def test_uniform_warmup_fills_the_buffer_with_uniform_actions():
+    """warmup_actions=uniform: the warm-up's actions are uniform in [-1, 1] (mean ~0, variance
+    ~1/3), not the initial policy's; the default keeps the policy's."""
+    from tdil_jax.config import make_config
+    from tdil_jax.trainer import make_sac_trainer
+
+    def warm_actions(kind):
+        cfg = make_config("point", {"warmup_actions": kind, "warmup_steps": 2000, "num_envs": 4,
+                                    "buffer_size": 4000, "hidden_sizes": (8,)})
+        tr = make_sac_trainer(cfg)
+        s = tr.prefill(tr.init(jax.random.PRNGKey(0)))
+        return np.asarray(s.buffer.data.action[: int(s.buffer.size)])
+
+    a = warm_actions("uniform")
+    assert a.shape[0] == 2000 and a.min() >= -1 and a.max() <= 1
+    np.testing.assert_allclose(a.var(0), 1 / 3, atol=0.03)
+    np.testing.assert_allclose(a.mean(0), 0.0, atol=0.05)
+    assert abs(float(warm_actions("policy").var(0).mean()) - 1 / 3) > 0.03
