@@ -66,9 +66,9 @@ def test_no_import_cycle():
 
 
 def layout_order() -> dict[str, int]:
-    """The README's '## Layout': the line each module or folder is listed on, by its name in the
-    package (`io`, `envs`); the command lines share one line."""
-    block = (Path(__file__).resolve().parents[1] / "README.md").read_text().split("## Layout", 1)[1].split("```")[1]
+    """docs/USAGE.md's '## Layout' (moved there from the README): the line each module or folder is
+    listed on, by its name in the package (`io`, `envs`); the command lines share one line."""
+    block = (Path(__file__).resolve().parents[1] / "docs" / "USAGE.md").read_text().split("## Layout", 1)[1].split("```")[1]
     order = {}
     for i, line in enumerate(block.splitlines()):
         if line.startswith("  ") and not line.startswith("   "):
@@ -80,7 +80,7 @@ def layout_order() -> dict[str, int]:
 def test_modules_import_only_what_the_readme_lists_above_them():
     order, graph = layout_order(), import_graph()
     pos = {m: order.get(m.split(".")[1]) for m in graph if m != "tdil_jax"}   # a folder's modules: its line
-    assert [m for m, p in pos.items() if p is None] == [], "modules missing from the README's Layout"
+    assert [m for m, p in pos.items() if p is None] == [], "modules missing from docs/USAGE.md's Layout"
     upward = [f"{m} -> {d}" for m, deps in graph.items() if m in pos for d in deps if pos[d] > pos[m]]
     assert upward == [], "imports of modules listed below the importer: " + ", ".join(upward)
     assert layout_order()["algorithms"] < layout_order()["config"] < layout_order()["tdil"]

@@ -1,5 +1,5 @@
 """The dependency ranges say what the suite ran on: each core dependency is bounded above, the
-suite runs inside every range it claims, and the README's tested versions lie inside them."""
+suite runs inside every range it claims, and the tested versions in docs/USAGE.md lie inside them."""
 
 import re
 import tomllib
@@ -33,13 +33,13 @@ def test_the_suite_runs_inside_the_ranges_it_claims():
 
 
 def test_readme_tested_versions_lie_inside_the_ranges():
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "USAGE.md").read_text()   # the README's table, moved there
     section = text.split("### Tested versions", 1)[1].split("\n#", 1)[0]
     rows = dict(re.findall(r"^\| `([\w.-]+)` \| ([0-9][^|]*?) \|", section, re.M))
     reqs = {r.name: r for r in _requirements() + _requirements("test")}
     for name in ("jax", "jaxlib", "flax", "optax", "chex", "orbax-checkpoint", "mujoco", "mujoco-mjx", "brax",
                  "numpy"):
-        assert name in rows, f"README's tested versions lack {name}"
+        assert name in rows, f"docs/USAGE.md's tested versions lack {name}"
         if name in reqs:
             for v in re.findall(r"\d+(?:\.\d+)+", rows[name]):
-                assert reqs[name].specifier.contains(Version(v)), f"README: {name} {v} is outside {reqs[name].specifier}"
+                assert reqs[name].specifier.contains(Version(v)), f"docs/USAGE.md: {name} {v} is outside {reqs[name].specifier}"
