@@ -14,10 +14,21 @@ from typing import Callable, Optional
 # the registry line of each shipped algorithm: its name -> the module that registers it
 BUILTIN = {"tdil": "tdil_jax.tdil", "bc": "tdil_jax.baselines.bc", "gail": "tdil_jax.baselines.gail",
            "pwil": "tdil_jax.baselines.pwil"}
+# the coefficient sets a Config field's `reads` may name (`Algorithm.learner`): plain SAC on the
+# env's reward (experts, and learners that add nothing to it) and each shipped algorithm's own
+LEARNERS = ("sac", *BUILTIN)
 
 
 def _nothing(cfg, obs_size: int, action_size: int) -> dict:
     return {}
+
+
+def _never(cfg) -> bool:
+    return False
+
+
+def _no_cost(cfg, obs_size: int, action_size: int, n_expert: int, mlp_flops) -> tuple[float, float]:
+    return 0.0, 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +48,13 @@ class Algorithm:
     variants: tuple = ()       # names of its variants (--variant); a run is known by one of them
     resumable: bool = True     # `train --resume` may continue its runs
     reward_path: bool = False  # its reward reads `Config.reward_path` (pairs of states through D)
+    trains_gail: Callable = _never   # cfg -> whether its program trains a GAIL discriminator (`Config.has_gail`)
+    update_cost: Callable = _no_cost   # (cfg, obs_size, action_size, n_expert, mlp_flops) -> (MLP FLOPs
+                                       # and (s', s_e) reward pairs per update beyond SAC's; cpu_note)
+
+    def method(self, cfg) -> str:
+        """The name a run of `cfg` is known by: its variant, or the algorithm's name."""
+        return cfg.variant if self.variants else self.name
 
     @property
     def methods(self) -> tuple:

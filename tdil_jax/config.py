@@ -23,12 +23,12 @@ import typing
 from pathlib import Path
 from typing import Any, Mapping
 
+from tdil_jax import algorithms
+from tdil_jax.algorithms import LEARNERS
 from tdil_jax.presets import CPU_PRESET, PRESETS
 from tdil_jax.validation import REWARD_PATHS, ConfigError, default_multistep_weights, validate  # noqa: F401
 
-# the coefficient sets a field's `reads` may name: plain SAC on the env's reward (experts, and
-# learners that add nothing to it) and each shipped algorithm's own (`algorithms.Algorithm.learner`)
-LEARNERS = ("sac", "tdil", "bc", "gail", "pwil")
+# LEARNERS (tdil_jax/algorithms.py): the coefficient sets a field's `reads` may name
 _SAC = ("sac", "tdil", "gail", "pwil")   # the learners that train SAC's critic and temperature
 
 
@@ -212,13 +212,18 @@ class Config:
         return max(1, math.ceil(train_steps / self.chunk_env_steps))
 
     @property
+    def total_updates(self) -> int:
+        """Gradient updates of the whole run (warm-up excluded)."""
+        return max(self.total_env_steps - self.warmup_steps, 0) * self.updates_per_iteration // self.num_envs
+
+    @property
     def warmup_iterations(self) -> int:
         return math.ceil(self.warmup_steps / self.num_envs)
 
     @property
     def method(self) -> str:
-        """The name a run is known by: the TDIL variant, or the baseline's name."""
-        return self.variant if self.algo == "tdil" else self.algo
+        """The name a run is known by: its algorithm's variant (TDIL's), or the algorithm's name."""
+        return algorithms.get(self.algo).method(self)
 
     @property
     def effective_beta(self) -> float:
@@ -232,8 +237,9 @@ class Config:
 
     @property
     def has_gail(self) -> bool:
-        """Whether the program trains a GAIL discriminator (--algo gail, or TDIL with beta > 0)."""
-        return self.algo == "gail" or (self.algo == "tdil" and self.effective_beta > 0)
+        """Whether the program trains a GAIL discriminator (its algorithm says: --algo gail, or
+        TDIL with beta > 0)."""
+        return algorithms.get(self.algo).trains_gail(self)
 
     @property
     def effective_bc_weight(self) -> float:

@@ -17,6 +17,7 @@ import time
 import jax
 import jax.numpy as jnp
 
+from tdil_jax import algorithms
 from tdil_jax.config import Config
 
 # the `--cpu` short look, meant to finish in about 10 minutes on an idle 2-core CPU; measured:
@@ -38,35 +39,16 @@ def pair_flops(cfg: Config, obs_size: int) -> int:
 
 
 def update_costs(cfg: Config, obs_size: int, action_size: int, n_expert: int) -> dict:
-    """Per gradient update: MLP FLOPs (SAC + D, forward+backward counted as 3x forward) and
-    reward pairs (D on (s', s_e) pairs), averaged over the run."""
+    """Per gradient update: MLP FLOPs (forward+backward counted as 3x forward) of SAC's steps
+    plus what the run's algorithm adds (`Algorithm.update_cost`: TDIL's D, expert critic and
+    BC steps), and reward pairs (D on (s', s_e) pairs), averaged over the run."""
     B, H = cfg.batch_size, cfg.hidden_sizes
     fa = mlp_flops(obs_size, H, 2 * action_size)
     fc = 2 * mlp_flops(obs_size + action_size, H, 1)          # twin critic
-    fd = mlp_flops(2 * obs_size, cfg.disc_hidden_sizes, 1)
     critic = B * (3 * fc + fa + fc)                             # grads of Q, next action, target Q
     actor = B * (3 * fa + 3 * fc)
-    tdil = cfg.algo == "tdil"
-    mlp = critic + actor
-    if tdil:
-        mlp += (critic if cfg.expert_critic_step else 0) + 3 * B * 3 * fd
-        mlp += B * 3 * fa if cfg.effective_bc_weight > 0 else 0
-    pairs = 0.0
-    if tdil:
-        G = cfg.updates_per_iteration
-        if cfg.relabel_every > 0:
-            pairs = cfg.num_envs * n_expert / G
-            every = cfg.relabel_every * cfg.num_envs                    # env steps between relabels
-            relabels = range(cfg.warmup_steps, cfg.total_env_steps, every)
-            rows = sum(min(at, cfg.buffer_size) + n_expert for at in relabels)
-            pairs += rows * n_expert / max(_updates(cfg), 1)
-        else:
-            pairs = 2 * B * n_expert
-    return {"mlp_flops": float(mlp), "reward_pairs": float(pairs)}
-
-
-def _updates(cfg: Config) -> int:
-    return max(cfg.total_env_steps - cfg.warmup_steps, 0) * cfg.updates_per_iteration // cfg.num_envs
+    extra_mlp, pairs = algorithms.get(cfg.algo).update_cost(cfg, obs_size, action_size, n_expert, mlp_flops)
+    return {"mlp_flops": float(critic + actor + extra_mlp), "reward_pairs": float(pairs)}
 
 
 def _median_s(fn, reps: int = 3) -> float:
@@ -112,7 +94,7 @@ def estimate_seconds(cfg: Config, obs_size: int, action_size: int, n_expert: int
     """Wall clock of the run's updates on this machine by the cost model (physics, compile excluded)."""
     c = update_costs(cfg, obs_size, action_size, n_expert)
     per_update = c["mlp_flops"] / rates["mlp_flops_per_s"] + c["reward_pairs"] / rates["pairs_per_s"]
-    return per_update * _updates(cfg)
+    return per_update * cfg.total_updates
 
 
 def fmt_duration(s: float) -> str:
@@ -147,7 +129,7 @@ def cpu_note(cfg: Config, obs_size: int, action_size: int, expert_next_obs, *, c
         return (f"note: no GPU here, this is a CPU run: {cfg.env}'s MJX physics alone is slow on a CPU "
                 f"({PHYSICS_BOUND[cfg.env]}), so {cfg.total_env_steps:,} env steps are a GPU's work. "
                 f"Carrying on.")
-    n = int(expert_next_obs.shape[0]) if cfg.algo == "tdil" else 0
+    n = int(expert_next_obs.shape[0]) if algorithms.get(cfg.algo).reward_path else 0   # pairs through D
     rates = measured_rates(cfg, obs_size, expert_next_obs if n else jnp.zeros((1, obs_size)))
     est = estimate_seconds(cfg, obs_size, action_size, n, rates)
     look = f"python -m tdil_jax.train --env {cfg.env} --cpu --steps {SHORT_LOOK_STEPS}"

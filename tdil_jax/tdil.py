@@ -291,8 +291,28 @@ def blind_scorer(cfg, obs_size: int, action_size: int):
     return tdil.score, lambda selected, demo_next: (selected["disc"], demo_next, tdil.weights(tdil.hparams()))
 
 
+def update_cost(cfg, obs_size: int, action_size: int, n_expert: int, mlp_flops) -> tuple[float, float]:
+    """TDIL's per-update cost beyond SAC's (tdil_jax/cpu_note.py's model): MLP FLOPs of the
+    expert-critic step, the D step on 3B pairs and the BC step (forward + backward = 3x
+    forward), and the (s', s_e) pairs of R_TDIL: 2B x N per batch, or, amortised, one
+    inserted transition's N per env step plus the periodic whole-buffer relabel."""
+    B = cfg.batch_size
+    fa = mlp_flops(obs_size, cfg.hidden_sizes, 2 * action_size)
+    fc = 2 * mlp_flops(obs_size + action_size, cfg.hidden_sizes, 1)
+    fd = mlp_flops(2 * obs_size, cfg.disc_hidden_sizes, 1)
+    mlp = (B * (3 * fc + fa + fc) if cfg.expert_critic_step else 0) + 3 * B * 3 * fd
+    mlp += B * 3 * fa if cfg.effective_bc_weight > 0 else 0
+    if cfg.relabel_every <= 0:
+        return mlp, 2 * B * n_expert
+    pairs = cfg.num_envs * n_expert / cfg.updates_per_iteration
+    every = cfg.relabel_every * cfg.num_envs                    # env steps between relabels
+    rows = sum(min(at, cfg.buffer_size) + n_expert for at in range(cfg.warmup_steps, cfg.total_env_steps, every))
+    return mlp, pairs + rows * n_expert / max(cfg.total_updates, 1)
+
+
 algorithms.register(algorithms.Algorithm(
     "tdil", make_tdil_trainer, learner="tdil", rebuild=selected_disc, scorer=blind_scorer,
+    trains_gail=lambda cfg: cfg.effective_beta > 0, update_cost=update_cost,
     plot_keys=("eval/tdil_return", "eval/relative_reward", ("td/acc_pos", "td/acc_easy", "td/acc_hard")),
     progress=(("pos", "td/acc_pos"), ("easy", "td/acc_easy"), ("hard", "td/acc_hard")),
     variants=VARIANTS, reward_path=True))

@@ -68,4 +68,5 @@ def make_gail_trainer(cfg, demo, env=None) -> Trainer:
     return build_trainer(cfg, env, benv, sac, update, "gail", init_extra=init_extra)
 
 
-algorithms.register(algorithms.Algorithm("gail", make_gail_trainer, learner="gail", plot_keys=("reward/agent", "gail/acc")))
+algorithms.register(algorithms.Algorithm("gail", make_gail_trainer, learner="gail", plot_keys=("reward/agent", "gail/acc"),
+                                         trains_gail=lambda cfg: True))
