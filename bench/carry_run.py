@@ -9,7 +9,8 @@ config.json (``checkpoint_buffer`` set to false), metrics, selection and selecte
 and one checkpoint of the newest step without the buffer. `--resume` of DEST restores the
 networks, optimiser moments, temperature and step counts, and refills an empty buffer with a
 warm-up from the restored policy (`Runs.restore`): the curve goes on from the same weights,
-but it is not the exact resume that the full checkpoint gives. Expert runs (one run) only.
+but it is not the exact resume that the full checkpoint gives. Expert runs only: one run, or
+R runs of one program (`bench/sac_backbone.py`: a checkpoint folder per run, run{i}/checkpoints).
 """
 
 from __future__ import annotations
@@ -47,17 +48,24 @@ def main(argv=None) -> int:
     from tdil_jax.trainer import make_sac_trainer
 
     trainer = make_sac_trainer(cfg)
-    full = Checkpointer(run / "checkpoints", keep=None)
-    step = full.latest_step()
     abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.seed))
-    state = full.restore(step, saved_state(cfg, abstract))
-    full.close()
+    folders = [Path("checkpoints")] if (run / "checkpoints").is_dir() else sorted(
+        (d.relative_to(run) for d in run.glob("run*/checkpoints")), key=lambda d: int(d.parent.name[3:]))
+    states = {}
+    for rel in folders:   # each folder holds one run's full state
+        full = Checkpointer(run / rel, keep=None)
+        step = full.latest_step()
+        states[rel] = (step, full.restore(step, saved_state(cfg, abstract)))
+        full.close()
+    if len({st for st, _ in states.values()}) != 1:
+        sys.exit(f"carry_run: the runs of {run} hold different newest steps "
+                 f"({ {str(k): v[0] for k, v in states.items()} }); resume it until they agree")
 
     tmp = dest.with_name(dest.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     for f in run.iterdir():
-        if f.name in SKIP:
+        if f.name in SKIP or (f.is_dir() and f.name.startswith("run") and (f / "checkpoints").is_dir()):
             continue
         (shutil.copytree if f.is_dir() else shutil.copy2)(f, tmp / f.name)
     pols = sorted((run / "policies").iterdir(), key=lambda d: int(d.name)) if (run / "policies").is_dir() else []
@@ -68,9 +76,10 @@ def main(argv=None) -> int:
                              "note": "checkpoint without the replay buffer (bench/carry_run.py): a "
                                      "--resume refills the buffer with a warm-up from the restored policy"}
     write_json(tmp / "config.json", saved)
-    light = Checkpointer(tmp / "checkpoints", keep=None)
-    light.save(step, state.replace(buffer=None))
-    light.close()
+    for rel, (step, state) in states.items():
+        light = Checkpointer(tmp / rel, keep=None)
+        light.save(step, state.replace(buffer=None))
+        light.close()
     tmp.rename(dest)
     size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
     print(f"carry_run: {dest} (step {step}, {size / 1e6:.1f} MB, no replay buffer)")

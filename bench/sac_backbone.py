@@ -59,6 +59,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None)
     p.add_argument("--resume", default=None, metavar="RUN_DIR")
     p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS")
+    p.add_argument("--demo", default=None, help="the demo whose return normalises (default: the env's shipped one)")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     if a.resume:
@@ -68,6 +69,7 @@ def main(argv=None) -> int:
         if a.steps != p.get_default("steps"):
             fields["total_env_steps"] = a.steps
         cfg, seeds = Config(**fields), [r["seed"] for r in saved["runs"]]
+        demo_return = float(saved["demo_return"])
     else:
         over = dict(TEXTBOOK, total_env_steps=a.steps, seed=a.seed, unhealthy_termination=a.form)
         for item in a.set:
@@ -76,7 +78,7 @@ def main(argv=None) -> int:
         cfg = make_config(a.env, over)
         seeds = [a.seed + i for i in range(a.seeds)]
         out = Path(a.out or f"runs/sac-{a.env}-{a.form}-seeds{a.seeds}")
-    demo_return = float(np.mean(demos.load(cfg.env).episode_return))
+        demo_return = float(np.mean(demos.load(a.demo or cfg.env).episode_return))
     t0 = time.time()
     res = loop.run(None, out, runs=build(cfg, seeds), resume=bool(a.resume), quiet=a.quiet,
                    demo_return=demo_return, deadline_s=a.time_limit,
