@@ -238,8 +238,8 @@ def test_parse_sweep():
 
 def test_learning_rate_sweep_sets_optimiser_states(batched):
     s = batched["init"]
-    paths = hparams.lr_state_paths(s)   # every optimiser of the state (GAIL's is off: beta = 0)
-    assert sorted(paths) == sorted(set(hparams.of_kind("lr")) - {"gail_lr"})
+    paths = hparams.lr_state_paths(s)   # every optimiser of the state (GAIL's is off: beta = 0; BC shares the actor's)
+    assert sorted(paths) == sorted(set(hparams.of_kind("lr")) - {"gail_lr", "bc_lr"})
     for field, path in paths.items():
         vals = [1e-4 * (i + 1) for i in range(R)]
         s2 = sweep_spec.apply_sweep(s, field, vals)
