@@ -19,7 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tdil_jax.logger import read_jsonl  # noqa: E402
+from tdil_jax.io.logger import read_jsonl  # noqa: E402
 
 
 def curve(run: Path) -> tuple[list[float], list[float], list[float]]:

@@ -1,7 +1,7 @@
 """The paper's main-table comparison on our trainer: BC / GAIL / PWIL / TDIL+BC / TDIL+IRL,
 one demo, the same env steps and the same seeds for every method (issue #9).
 
-Each method is one program of --seeds vmapped runs (`tdil_jax.sweep.run_sweep`); the table
+Each method is one program of --seeds vmapped runs (`tdil_jax.run.sweep.run_sweep`); the table
 gives mean ± std over seeds of the normalised return (return / demo return) of the final
 policy and of the oracle-best one, as in the paper's Table 2 (blind selection for TDIL).
 
@@ -25,9 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
-from tdil_jax.rundir import package_versions  # noqa: E402
+from tdil_jax.run.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.sweep import run_sweep  # noqa: E402
+from tdil_jax.run.sweep import run_sweep  # noqa: E402
 
 METHODS = {"BC": {"algo": "bc"}, "GAIL": {"algo": "gail"}, "PWIL": {"algo": "pwil"},
            "TDIL+BC": {"algo": "tdil", "variant": "tdil+bc"}, "TDIL+IRL": {"algo": "tdil", "variant": "tdil+irl"}}

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import jax
 
-from tdil_jax import cli
-from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.run import cli
+from tdil_jax.io.checkpoint import Checkpointer
 from tdil_jax.io import write_json
-from tdil_jax.runs import saved_state
+from tdil_jax.run.runs import saved_state
 
 SKIP = {"checkpoints", "tb", "policies"}   # rewritten (checkpoints), not needed (tb), pruned (policies)
 
@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     if saved.get("algo") != "sac-expert":
         sys.exit(f"carry_run: {run} was made by {saved.get('algo')!r}; only expert runs "
                  f"(python -m tdil_jax.expert) are supported")
-    from tdil_jax.trainer import make_sac_trainer
+    from tdil_jax.agent.trainer import make_sac_trainer
 
     trainer = make_sac_trainer(cfg)
     abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.seed))

@@ -27,9 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax import demos  # noqa: E402
 from tdil_jax.envs import BatchedEnv, make_env  # noqa: E402
-from tdil_jax.rundir import package_versions, xla_flags  # noqa: E402
+from tdil_jax.run.rundir import package_versions, xla_flags  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.rollout import replay  # noqa: E402
+from tdil_jax.agent.rollout import replay  # noqa: E402
 
 
 def check(name: str) -> dict:

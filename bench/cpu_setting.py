@@ -24,13 +24,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax import rewards as rewards_lib  # noqa: E402
+from tdil_jax.agent import rewards as rewards_lib  # noqa: E402
 from tdil_jax.config import load_yaml, make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
-from tdil_jax.rundir import package_versions  # noqa: E402
+from tdil_jax.run.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.networks import PairDiscriminator  # noqa: E402
-from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
+from tdil_jax.agent.networks import PairDiscriminator  # noqa: E402
+from tdil_jax.agent.tdil import make_tdil_trainer  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from perf import Chunked, median_s  # noqa: E402

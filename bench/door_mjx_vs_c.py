@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tdil_jax.io import write_json  # noqa: E402
 from tdil_jax.envs import make_env  # noqa: E402
 from tdil_jax.envs import door as door_lib  # noqa: E402
-from tdil_jax.rundir import package_versions  # noqa: E402
+from tdil_jax.run.rundir import package_versions  # noqa: E402
 
 FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
 

@@ -21,7 +21,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from tdil_jax import cli, evaluate
+from tdil_jax.run import cli
+from tdil_jax import evaluate
 from tdil_jax.envs import make_env
 from tdil_jax.io import write_json
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tdil_jax.logger import read_jsonl
+from tdil_jax.io.logger import read_jsonl
 
 
 def run_seeds(run_dir: Path) -> dict[int, int]:
@@ -114,7 +114,7 @@ def main(argv=None) -> int:
     if a.out:
         Path(a.out).write_text(text)
     if a.png:
-        from tdil_jax.plots import plot_bands
+        from tdil_jax.io.plots import plot_bands
 
         rows = [{**r, "column": name, "seed": seeds.get(r.get("seed", 0), r.get("seed", 0))}
                 for name, rs, seeds in named for r in rs if any(k in r for k in keys)]

@@ -25,7 +25,7 @@ KEYS = ("eval/normalized_return", "eval/random_start_20/normalized_return", "eva
 
 def runs_of(name: str, d: Path) -> dict:
     """label -> rows (one per evaluation, the chunk's training means merged in) of one directory."""
-    from tdil_jax.logger import read_jsonl
+    from tdil_jax.io.logger import read_jsonl
 
     cfg = json.loads((d / "config.json").read_text())
     rows = read_jsonl(d / "metrics.jsonl")

@@ -30,16 +30,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax import rewards as rewards_lib  # noqa: E402
+from tdil_jax.agent import rewards as rewards_lib  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
-from tdil_jax.rundir import package_versions  # noqa: E402
+from tdil_jax.run.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.runs import eval_key  # noqa: E402
-from tdil_jax.metrics import eval_row  # noqa: E402
-from tdil_jax.networks import PairDiscriminator  # noqa: E402
-from tdil_jax.batching import make_batched  # noqa: E402
-from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
+from tdil_jax.run.runs import eval_key  # noqa: E402
+from tdil_jax.run.metrics import eval_row  # noqa: E402
+from tdil_jax.agent.networks import PairDiscriminator  # noqa: E402
+from tdil_jax.run.batching import make_batched  # noqa: E402
+from tdil_jax.agent.tdil import make_tdil_trainer  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from perf import Chunked, _mlp_flops, median_s  # noqa: E402

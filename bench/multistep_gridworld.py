@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax import buffer as buffer_lib  # noqa: E402
+from tdil_jax.agent import buffer as buffer_lib  # noqa: E402
 from tdil_jax import gridworld as A  # noqa: E402
 from tdil_jax.gridworld import analysis  # noqa: E402
 from tdil_jax.gridworld import plots  # noqa: E402

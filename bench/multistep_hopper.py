@@ -2,7 +2,7 @@
 {1, 2, 4} against one-step tdil+bc, the same seeds, env steps and settings otherwise.
 
 The k set is static (it sets D's output heads), so the two are two programs, one after the
-other, each with its seeds batched in one program (`tdil_jax.sweep.run_sweep`). Writes
+other, each with its seeds batched in one program (`tdil_jax.run.sweep.run_sweep`). Writes
 OUT/multistep_<env>.json (card, commit, command, versions, per-program config, results table
 and learning curves) and prints a markdown table of normalised returns (mean ± std over seeds).
 
@@ -25,12 +25,12 @@ import jax
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax.cli import main_guard  # noqa: E402
+from tdil_jax.run.cli import main_guard  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
-from tdil_jax.rundir import package_versions  # noqa: E402
+from tdil_jax.run.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.sweep import run_sweep  # noqa: E402
+from tdil_jax.run.sweep import run_sweep  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from baselines_table import normalized_table  # noqa: E402

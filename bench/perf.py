@@ -34,16 +34,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax import buffer as buffer_lib  # noqa: E402
-from tdil_jax import rewards as rewards_lib  # noqa: E402
+from tdil_jax.agent import buffer as buffer_lib  # noqa: E402
+from tdil_jax.agent import rewards as rewards_lib  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.envs import BatchedEnv, make_env  # noqa: E402
-from tdil_jax.rundir import package_versions  # noqa: E402
+from tdil_jax.run.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.batching import make_batched, run_keys  # noqa: E402
-from tdil_jax.tdil import TDIL, make_tdil_trainer, sample_expert  # noqa: E402
-from tdil_jax.trainer import make_sac_trainer  # noqa: E402
+from tdil_jax.run.batching import make_batched, run_keys  # noqa: E402
+from tdil_jax.agent.tdil import TDIL, make_tdil_trainer, sample_expert  # noqa: E402
+from tdil_jax.agent.trainer import make_sac_trainer  # noqa: E402
 
 BRAX_SETTINGS = dict(num_envs=128, batch_size=512, updates_per_env_step=0.5)
 

@@ -4,7 +4,7 @@ For each block size: XLA's own accounting of the compiled training chunk's tempo
 (`memory_analysis().temp_size_in_bytes`, the peak a run needs beside its state; no run
 needed, so not disturbed by other jobs) for 1 and 2 runs in one program, and the median wall
 time of one relabel of a full buffer (`--time-rows`) plus the demo, the block sizes interleaved so a shared
-machine's load falls on all alike. `default` is tdil_jax.tdil.TDIL.relabel_block (RELABEL_PAIRS
+machine's load falls on all alike. `default` is tdil_jax.agent.tdil.TDIL.relabel_block (RELABEL_PAIRS
 pairs per block); 4096 rows was the fixed block before. Writes OUT/relabel_memory.json.
 
     python bench/relabel_memory.py --out bench/results/relabel_memory            # hopper, --cpu
@@ -26,12 +26,12 @@ import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax.batching import make_batched, run_keys  # noqa: E402
+from tdil_jax.run.batching import make_batched, run_keys  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.rundir import package_versions  # noqa: E402
-from tdil_jax.tdil import RELABEL_PAIRS, TDIL, make_tdil_trainer  # noqa: E402
+from tdil_jax.run.rundir import package_versions  # noqa: E402
+from tdil_jax.agent.tdil import RELABEL_PAIRS, TDIL, make_tdil_trainer  # noqa: E402
 
 
 def chunk_temp_gib(cfg, env, demo, block: int, runs: int) -> float:

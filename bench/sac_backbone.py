@@ -25,12 +25,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax import demos, loop  # noqa: E402
-from tdil_jax.batching import make_batched, placer, seed_keys  # noqa: E402
+from tdil_jax import demos
+from tdil_jax.run import loop  # noqa: E402
+from tdil_jax.run.batching import make_batched, placer, seed_keys  # noqa: E402
 from tdil_jax.config import Config, coerce, make_config  # noqa: E402
 from tdil_jax.envs import env_kwargs  # noqa: E402
-from tdil_jax.runs import Runs  # noqa: E402
-from tdil_jax.trainer import make_sac_trainer  # noqa: E402
+from tdil_jax.run.runs import Runs  # noqa: E402
+from tdil_jax.agent.trainer import make_sac_trainer  # noqa: E402
 
 # the C-physics expert's SAC (../shared/demos/hopper.json "expert_algo"), in Config's fields;
 # warm-up actions come from the untrained policy (the product's), not uniform (that SAC's)

@@ -26,14 +26,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax import demos, loop  # noqa: E402
-from tdil_jax.checkpoint import Checkpointer  # noqa: E402
+from tdil_jax import demos
+from tdil_jax.run import loop  # noqa: E402
+from tdil_jax.io.checkpoint import Checkpointer  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.envs import env_kwargs, task_env  # noqa: E402
 from tdil_jax.expert import collect_demos  # noqa: E402
-from tdil_jax.rundir import package_versions  # noqa: E402
+from tdil_jax.run.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.trainer import make_sac_trainer  # noqa: E402
+from tdil_jax.agent.trainer import make_sac_trainer  # noqa: E402
 
 SETTINGS = dict(num_envs=128, batch_size=512, updates_per_env_step=0.5, hidden_sizes=(256, 256, 256),
                 actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4, gamma=0.99, tau=0.005, warmup_steps=8192,

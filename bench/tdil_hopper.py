@@ -23,12 +23,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tdil_jax import rewards  # noqa: E402
+from tdil_jax.agent import rewards  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
-from tdil_jax.rundir import package_versions  # noqa: E402
+from tdil_jax.run.rundir import package_versions  # noqa: E402
 from tdil_jax.io import write_json  # noqa: E402
-from tdil_jax.tdil import make_tdil_trainer  # noqa: E402
+from tdil_jax.agent.tdil import make_tdil_trainer  # noqa: E402
 from tdil_jax.train import run_tdil  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -56,7 +56,7 @@ def time_paths(cfg, env, demo, paths, reps=5):
         t = holder["s"].extra
         key = jax.random.PRNGKey(1)
         xs = jax.random.normal(key, (2 * c.batch_size, demo.obs_size)) + np.asarray(demo.obs).mean(0)
-        from tdil_jax.networks import PairDiscriminator
+        from tdil_jax.agent.networks import PairDiscriminator
         net = PairDiscriminator(tuple(c.disc_hidden_sizes))
         rfn = jax.jit(lambda p, x, e: rewards.tdil_reward(net.apply, p, x, e, path))
         jax.block_until_ready(rfn(t.disc_target_params, xs, t.expert.next_obs))

@@ -54,7 +54,7 @@ def copier(pairs, stop: threading.Event):
 
 
 def main(argv=None) -> int:
-    from tdil_jax.results import format_table
+    from tdil_jax.run.results import format_table
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True)

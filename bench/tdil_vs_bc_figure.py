@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tdil_jax.logger import read_jsonl
-from tdil_jax.plots import band_curves
+from tdil_jax.io.logger import read_jsonl
+from tdil_jax.io.plots import band_curves
 
 PANELS = (("eval/normalized_return", "nominal"),
           ("eval/random_start_20/normalized_return", "20 random first actions"),

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Seeds (and one dynamic sweep) of TDIL in ONE program on one node with N GPUs (SLURM).
 # The runs (seeds x sweep values) are batched over a leading run axis and that axis is
-# split over the node's GPUs (jax.sharding, tdil_jax.batching.shard_runs): the number of runs
+# split over the node's GPUs (jax.sharding, tdil_jax.run.batching.shard_runs): the number of runs
 # must be divisible by the number of GPUs. Static settings (batch_size, num_demos,
 # hard_negatives, ...) change the compiled program: use launch/static_sweep.sh for those.
 #

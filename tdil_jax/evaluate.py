@@ -24,14 +24,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax import algorithms, cli, demos
-from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.config import algorithms
+from tdil_jax.run import cli
+from tdil_jax import demos
+from tdil_jax.io.checkpoint import Checkpointer
 from tdil_jax.envs import BatchedEnv, task_env
 from tdil_jax.io import write_json
-from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
-from tdil_jax.metrics import protocol_names
-from tdil_jax.rollout import make_config_evaluator, rollout_sim_states
-from tdil_jax.sac import SAC
+from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
+from tdil_jax.run.metrics import protocol_names
+from tdil_jax.agent.rollout import make_config_evaluator, rollout_sim_states
+from tdil_jax.agent.sac import SAC
 
 WHICH = ("last", "oracle", "blind")
 
@@ -90,7 +92,7 @@ def _run_position(run_dir: Path, runs, run):
 def _protocols(flag, cfg) -> tuple[str, ...]:
     """--protocols: the run's own protocols by default, none for 'none', else the listed ones
     (checked: a bad one is refused with the form to write)."""
-    from tdil_jax.protocols import ProtocolError, parse_all
+    from tdil_jax.envs.protocols import ProtocolError, parse_all
 
     if flag is None:
         return tuple(cfg.eval_protocols)
@@ -133,7 +135,7 @@ def main(argv=None) -> int:
     p.add_argument("--height", type=int, default=240)
     p.add_argument("--protocols", default=None, metavar="P1,P2",
                    help="perturbed evaluations beside the nominal one, e.g. random_start:20,reset_noise:0.05 "
-                        "(tdil_jax.protocols); default: the run's eval_protocols; 'none': nominal only")
+                        "(tdil_jax.envs.protocols); default: the run's eval_protocols; 'none': nominal only")
     p.add_argument("--json", default=None, help="also write the results as JSON here")
     p.add_argument("--debug", action="store_true")
     args = p.parse_args(argv)
@@ -189,7 +191,7 @@ def _main(args) -> int:
     if args.video:
         if getattr(getattr(env, "sys", None), "mj_model", None) is None:
             raise cli.UsageError(f"--video: {cfg.env} has no MuJoCo model to render; use an MJX env")
-        from tdil_jax.video import render_frames, video_stride, write_mp4
+        from tdil_jax.io.video import render_frames, video_stride, write_mp4
         q, qd, r, _ = rollout_sim_states(env, sac.act_deterministic, params["actor"],
                                          jax.random.PRNGKey(args.seed), cfg.episode_length)
         stride, fps = video_stride(env.dt)

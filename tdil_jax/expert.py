@@ -14,13 +14,14 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from tdil_jax import cli, demos, loop, results
-from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.run import cli, loop, results
+from tdil_jax import demos
+from tdil_jax.io.checkpoint import Checkpointer
 from tdil_jax.io import write_json
 from tdil_jax.envs import env_kwargs
-from tdil_jax.rollout import collect_episodes
-from tdil_jax.rundir import package_versions, xla_flags
-from tdil_jax.trainer import make_sac_trainer
+from tdil_jax.agent.rollout import collect_episodes
+from tdil_jax.run.rundir import package_versions, xla_flags
+from tdil_jax.agent.trainer import make_sac_trainer
 
 
 def collect_demos(trainer, actor_params, num: int, seed: int) -> list[dict]:

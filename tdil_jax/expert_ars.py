@@ -1,5 +1,5 @@
 """Train a linear ARS expert on the ground-truth reward and collect deterministic demos
-(tdil_jax.ars; the SAC expert is `python -m tdil_jax.expert`).
+(tdil_jax.experts.ars; the SAC expert is `python -m tdil_jax.expert`).
 
     python -m tdil_jax.expert_ars --env ant --time-limit 3600 --collect 3
     python -m tdil_jax.expert_ars --resume runs/ant-ars-seed0 --iterations 600 --collect 3
@@ -24,17 +24,17 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from tdil_jax import cli
-from tdil_jax.ars import ARS, ARS_PRESETS, ARSConfig, act
-from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.run import cli
+from tdil_jax.experts.ars import ARS, ARS_PRESETS, ARSConfig, act
+from tdil_jax.io.checkpoint import Checkpointer
 from tdil_jax.envs import env_kwargs, make_env
 from tdil_jax.expert import save_demo
 from tdil_jax.io import write_json
-from tdil_jax.logger import MetricsLogger, Progress, read_jsonl
-from tdil_jax.plots import plot_curves
-from tdil_jax.rollout import collect_episodes
-from tdil_jax.rundir import package_versions, xla_flags
-from tdil_jax.validation import ConfigError
+from tdil_jax.io.logger import MetricsLogger, Progress, read_jsonl
+from tdil_jax.io.plots import plot_curves
+from tdil_jax.agent.rollout import collect_episodes
+from tdil_jax.run.rundir import package_versions, xla_flags
+from tdil_jax.config.validation import ConfigError
 
 ALGO = "ars-expert"
 _BOOLS = {"true": True, "1": True, "false": False, "0": False}

@@ -26,8 +26,8 @@ from typing import Optional
 
 import numpy as np
 
-from tdil_jax import results
-from tdil_jax.logger import read_jsonl
+from tdil_jax.run import results
+from tdil_jax.io.logger import read_jsonl
 from tdil_jax.paper import TABLES, Column, Table
 
 ACC = (("p", "td/acc_pos"), ("en", "td/acc_easy"), ("hn", "td/acc_hard"))
@@ -45,7 +45,7 @@ class Cell:
         return [r[key] for r in self.runs if r.get(key) is not None]
 
     def protocols(self) -> list[str]:
-        """The perturbed evaluation protocols these runs were evaluated under (tdil_jax.protocols)."""
+        """The perturbed evaluation protocols these runs were evaluated under (tdil_jax.envs.protocols)."""
         return list(next((r["robust"] for r in self.runs if r.get("robust")), {}))
 
     def robust_values(self, name: str, kind: str = "oracle") -> list[float]:
@@ -237,7 +237,7 @@ def render(table_dir, name: Optional[str] = None, spec: Optional[Table] = None) 
 def plot(table_dir, name: Optional[str] = None) -> list[Path]:
     """curves_<env>.png: the normalised-return curve of each column, mean ± std over seeds, in a
     panel beside each robust protocol's (the same evaluations under that perturbation)."""
-    from tdil_jax.plots import plot_bands
+    from tdil_jax.io.plots import plot_bands
 
     table_dir = Path(table_dir)
     cells = load_cells(table_dir)

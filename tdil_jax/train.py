@@ -8,7 +8,7 @@
 Writes under --out: metrics.jsonl / metrics.csv / tb/, learning_curve.png, a policy
 checkpoint at each evaluation (policies/), full-state checkpoints (checkpoints/),
 config.json and summary.json. `--seeds N` / `--sweep FIELD=...` train N seeds (x the values)
-in one program (tdil_jax.sweep); `--resume` continues either kind of run directory.
+in one program (tdil_jax.run.sweep); `--resume` continues either kind of run directory.
 """
 
 from __future__ import annotations
@@ -21,9 +21,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from tdil_jax import algorithms, cli, cpu_note, demos, loop, results
+from tdil_jax.config import algorithms
+from tdil_jax.run import cli, cpu_note, loop, results
+from tdil_jax import demos
 from tdil_jax.io import write_json
-from tdil_jax.metrics import robust_panel
+from tdil_jax.run.metrics import robust_panel
 
 
 def resumable() -> tuple[str, ...]:
@@ -40,7 +42,7 @@ def plot_keys(cfg) -> tuple:
 
 def cpu_reward_path(cfg, env_and_demo, explicit: dict):
     """Under the CPU preset, TDIL's reward path measured on the spot: split_bf16 only where this
-    CPU's bf16 matmuls are faster (tdil_jax.cpu_note.faster_reward_path), unless the command
+    CPU's bf16 matmuls are faster (tdil_jax.run.cpu_note.faster_reward_path), unless the command
     line chose one; one line says which and why."""
     import dataclasses
 
@@ -56,7 +58,7 @@ def cpu_reward_path(cfg, env_and_demo, explicit: dict):
 
 def print_cpu_note(cfg, env_and_demo, cpu_preset: bool = False, resumed: bool = False) -> None:
     """On a machine without an accelerator, one line: how long this run would take here, and
-    the flags of a short look (tdil_jax.cpu_note)."""
+    the flags of a short look (tdil_jax.run.cpu_note)."""
     demo = env_and_demo[1]
     note = cpu_note.cpu_note(cfg, demo.obs_size, demo.action_size, demo.next_obs, cpu_preset=cpu_preset,
                              resumed=resumed)
@@ -171,9 +173,9 @@ def _is_sweep(run_dir: str) -> bool:
 
 
 def _main_sweep(args) -> int:
-    """--seeds / --sweep: seeds x values runs in one program (tdil_jax.sweep.run_sweep); with
+    """--seeds / --sweep: seeds x values runs in one program (tdil_jax.run.sweep.run_sweep); with
     --resume, such a program continued from its last checkpoint."""
-    from tdil_jax import sweep, sweep_spec
+    from tdil_jax.run import sweep, sweep_spec
 
     if args.resume:
         cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=resumable())

@@ -81,7 +81,7 @@ def point_demo_path(tmp_path_factory):
 
     from tdil_jax import demos
     from tdil_jax.envs import make_env
-    from tdil_jax.rollout import collect_episodes
+    from tdil_jax.agent.rollout import collect_episodes
 
     env = make_env("point")
     policy = lambda params, obs: jnp.clip((jnp.asarray([1.0, 1.0]) - obs) * 5.0, -1.0, 1.0)
@@ -133,6 +133,6 @@ def point_demo(point_demo_path):
 @pytest.fixture(scope="session")
 def tiny_tdil_trainer(point_demo):
     """One-step TDIL at the tiny sizes, compiled once for every module that uses it."""
-    from tdil_jax.tdil import make_tdil_trainer
+    from tdil_jax.agent.tdil import make_tdil_trainer
 
     return make_tdil_trainer(tiny_tdil(), point_demo)

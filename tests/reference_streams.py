@@ -60,7 +60,7 @@ def make_demo(path: Path) -> None:
 
     from tdil_jax import demos
     from tdil_jax.envs import make_env
-    from tdil_jax.rollout import collect_episodes
+    from tdil_jax.agent.rollout import collect_episodes
 
     env = make_env("point")
     policy = lambda params, obs: jnp.clip((jnp.asarray([1.0, 1.0]) - obs) * 5.0, -1.0, 1.0)
@@ -140,9 +140,10 @@ def close_json(a, b, path: str = "") -> list[str]:
 def run_streams(cfgs: dict, out_root: Path) -> tuple[dict, dict]:
     """(name -> {key: array}, name -> {file: text}): the final state's leaves and the eval rows
     of each stream, and the deterministic JSON files of its run directory."""
-    from tdil_jax import demos, loop, train
+    from tdil_jax import demos, train
+    from tdil_jax.run import loop
     from tdil_jax.envs import make_env
-    from tdil_jax.trainer import make_sac_trainer
+    from tdil_jax.agent.trainer import make_sac_trainer
 
     out, files = {}, {}
     for name, cfg in cfgs.items():
@@ -196,10 +197,11 @@ def spread(tmp: Path) -> dict:
     """max over float arrays of |run 0 - reference| / max|reference| for the TDIL stream trained
     as run 0 of a 2-seed program (vmap turns its matmuls into batched ones, which sum in another
     order: the same math, rounded differently, as on another CPU). Integers must still match."""
-    from tdil_jax import demos, sweep
-    from tdil_jax.checkpoint import Checkpointer
+    from tdil_jax import demos
+    from tdil_jax.run import sweep
+    from tdil_jax.io.checkpoint import Checkpointer
     from tdil_jax.envs import make_env
-    from tdil_jax.tdil import make_tdil_trainer
+    from tdil_jax.agent.tdil import make_tdil_trainer
 
     info = json.loads(REF_JSON.read_text())
     cfg = configs(info["configs"])["tdil+bc"]
@@ -225,7 +227,7 @@ def spread(tmp: Path) -> dict:
 
 def _mutate(name: str):
     """Monkeypatches one deliberate change of the math (for `--mutation`)."""
-    from tdil_jax import sac as sac_lib
+    from tdil_jax.agent import sac as sac_lib
 
     if name == "bc_sign":  # the BC loss's sign flipped: the actor is pushed away from the demo
         orig = sac_lib.SAC.bc_loss

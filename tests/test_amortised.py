@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from tdil_jax import demos
-from tdil_jax.batching import make_batched
-from tdil_jax.tdil import TDIL, make_tdil_trainer
-from tdil_jax.trainer import iterations_done
+from tdil_jax.run.batching import make_batched
+from tdil_jax.agent.tdil import TDIL, make_tdil_trainer
+from tdil_jax.agent.trainer import iterations_done
 
 from conftest import tiny_tdil
 
@@ -58,7 +58,7 @@ def test_relabel_covers_the_filled_part_only(pair):
 def test_relabel_blocks_bound_the_pairs_and_do_not_change_the_rewards(pair):
     """Any block size gives the same rewards; the default block holds RELABEL_PAIRS pairs,
     so a long demo gets short blocks (the peak memory of a relabel is one block's)."""
-    from tdil_jax.tdil import RELABEL_PAIRS
+    from tdil_jax.agent.tdil import RELABEL_PAIRS
     cfg, tr, s, _ = pair[1]
     tdil = TDIL(cfg, tr.sac.obs_size, tr.sac.action_size)
     assert tdil.relabel_block(1000) == RELABEL_PAIRS // 1000 and tdil.relabel_block(10 ** 9) == 1

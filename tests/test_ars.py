@@ -1,4 +1,4 @@
-"""The ARS expert (tdil_jax.ars, tdil_jax.expert_ars): statistics, masking after termination,
+"""The ARS expert (tdil_jax.experts.ars, tdil_jax.expert_ars): statistics, masking after termination,
 learning on a task a linear policy solves, and the CLI's resume and collection."""
 
 import json
@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from tdil_jax import demos
-from tdil_jax.ars import ARS, ARSConfig, ObsStats, act, policy_params
+from tdil_jax.experts.ars import ARS, ARSConfig, ObsStats, act, policy_params
 from tdil_jax.envs import make_env
 from tdil_jax.envs.probe import _ProbeBase
 from tdil_jax.expert_ars import main, make_config
-from tdil_jax.rollout import collect_episodes
-from tdil_jax.validation import ConfigError
+from tdil_jax.agent.rollout import collect_episodes
+from tdil_jax.config.validation import ConfigError
 
 
 class Tracking(_ProbeBase):

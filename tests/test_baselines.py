@@ -90,7 +90,7 @@ def test_gail_reward_is_minus_log_one_minus_d():
 @pytest.fixture(scope="module")
 def trained(point_demo_path):
     """One chunk after the warm-up of each baseline on the point env (tiny sizes)."""
-    from tdil_jax.algorithms import make_trainer
+    from tdil_jax.config.algorithms import make_trainer
 
     out = {}
     demo = demos.load(point_demo_path, 1)

@@ -2,8 +2,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax import buffer
-from tdil_jax.types import Transition
+from tdil_jax.agent import buffer
+from tdil_jax.envs.types import Transition
 
 
 def batch(start, n):

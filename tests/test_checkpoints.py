@@ -10,7 +10,7 @@ import jax
 import numpy as np
 import pytest
 
-from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.io.checkpoint import Checkpointer
 
 from conftest import tiny_cli
 
@@ -80,7 +80,7 @@ def test_evaluate_cli(runs, tmp_path, capsys):
 
 def test_render_frames_not_blank(tmp_path):
     from tdil_jax.envs import make_env
-    from tdil_jax.video import render_frames, write_mp4
+    from tdil_jax.io.video import render_frames, write_mp4
 
     env = make_env("hopper")
     model = env.sys.mj_model

@@ -2,7 +2,7 @@ import dataclasses
 
 import pytest
 
-from tdil_jax import cli
+from tdil_jax.run import cli
 from tdil_jax.config import PRESETS, Config, ConfigError, coerce, load_yaml, make_config
 
 

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from tdil_jax import cpu_note
+from tdil_jax.run import cpu_note
 from tdil_jax.config import make_config
 
 EXPERT = np.random.default_rng(0).normal(size=(40, 11)).astype(np.float32)  # a 40-state stand-in demo

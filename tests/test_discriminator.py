@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tdil_jax import discriminator as D
-from tdil_jax import rewards as R
-from tdil_jax.networks import PairDiscriminator
+from tdil_jax.agent import discriminator as D
+from tdil_jax.agent import rewards as R
+from tdil_jax.agent.networks import PairDiscriminator
 
 sp = lambda x: np.log1p(np.exp(x))
 

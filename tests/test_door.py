@@ -174,7 +174,8 @@ def test_a_recorded_episode_keeps_its_door_position_and_replays_from_it(env, com
     """The door's position is drawn at reset and is not in (qpos, qvel): a demo records it as
     `init_task`, and `rollout.start_state` puts the door back there, so the recorded steps
     re-simulate; started at the model's default door instead, the observation differs."""
-    from tdil_jax import demos, rollout
+    from tdil_jax import demos
+    from tdil_jax.agent import rollout
 
     reset, step = compiled
     state = reset(jax.random.PRNGKey(7))

@@ -80,7 +80,7 @@ def test_train_terminate_false_trains_on_a_non_terminating_env_and_evaluates_on_
     env runs on when the body is unhealthy, the evaluation env is the task's; refused for an
     env without unhealthy termination."""
     from tdil_jax.config import ConfigError, make_config
-    from tdil_jax.trainer import make_base
+    from tdil_jax.agent.trainer import make_base
 
     env, benv, _ = make_base(make_config("ant", {"train_terminate": False, "num_envs": 2}))
     assert env._terminate_when_unhealthy and not benv.env._terminate_when_unhealthy
@@ -98,9 +98,9 @@ def test_unhealthy_termination_switches_hopper_training_and_evaluation_forms():
     reset-noise protocol use the evaluation form; envs without a health condition refuse it."""
     from tdil_jax.config import ConfigError, make_config
     from tdil_jax.envs import task_env
-    from tdil_jax.trainer import make_base
-    from tdil_jax.rollout import protocol_envs
-    from tdil_jax.protocols import parse_all
+    from tdil_jax.agent.trainer import make_base
+    from tdil_jax.agent.rollout import protocol_envs
+    from tdil_jax.envs.protocols import parse_all
 
     base = {"num_envs": 2}
     env, benv, _ = make_base(make_config("hopper", base))

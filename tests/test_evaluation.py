@@ -7,10 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from tdil_jax.envs import probe
-from tdil_jax.metrics import SUCCESS_KEY, eval_row
-from tdil_jax.results import summary_returns
-from tdil_jax.rollout import make_evaluator
-from tdil_jax.rundir import update_selection
+from tdil_jax.run.metrics import SUCCESS_KEY, eval_row
+from tdil_jax.run.results import summary_returns
+from tdil_jax.agent.rollout import make_evaluator
+from tdil_jax.run.rundir import update_selection
 
 GOAL = jnp.asarray(probe.PointMass.goal)
 

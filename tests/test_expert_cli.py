@@ -61,7 +61,7 @@ def _carried_resumes(carried, original):
     assert size(carried / "checkpoints") < size(original / "checkpoints") / 2  # (3 vs 1 checkpoints too)
     saved = json.loads((carried / "config.json").read_text())
     assert saved["config"]["checkpoint_buffer"] is False and saved["carried_from"]["step"] == 328
-    from tdil_jax.checkpoint import Checkpointer
+    from tdil_jax.io.checkpoint import Checkpointer
 
     ck = Checkpointer(carried / "checkpoints", keep=None)
     assert ck.all_steps() == [328]

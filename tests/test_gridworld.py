@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from tdil_jax import gridworld as A
-from tdil_jax import buffer as buffer_lib
+from tdil_jax.agent import buffer as buffer_lib
 from tdil_jax.gridworld.env import (GridConfig, GridWorld, distances_to, distances_to_goal, proximity_sets,
                                     reachability, reachability_within, shortest_path, transition_table)
 

@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 from jax._src.interpreters import partial_eval as pe
 
-from tdil_jax import algorithms, config, demos, hparams, sweep_spec
-from tdil_jax.algorithms import make_trainer
+from tdil_jax.config import algorithms, hparams
+from tdil_jax import config, demos
+from tdil_jax.run import sweep_spec
+from tdil_jax.config.algorithms import make_trainer
 from tdil_jax.config import LEARNERS, Config, ConfigError
-from tdil_jax.trainer import make_sac_trainer
+from tdil_jax.agent.trainer import make_sac_trainer
 
 from conftest import tiny_tdil
 

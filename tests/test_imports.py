@@ -60,7 +60,7 @@ def test_cycle_finder_finds_one():
 
 def test_no_import_cycle():
     graph = import_graph()
-    assert "tdil_jax.train" in graph and "tdil_jax.loop" in graph["tdil_jax.train"]
+    assert "tdil_jax.train" in graph and "tdil_jax.run.loop" in graph["tdil_jax.train"]
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
@@ -83,4 +83,27 @@ def test_modules_import_only_what_the_readme_lists_above_them():
     assert [m for m, p in pos.items() if p is None] == [], "modules missing from docs/USAGE.md's Layout"
     upward = [f"{m} -> {d}" for m, deps in graph.items() if m in pos for d in deps if pos[d] > pos[m]]
     assert upward == [], "imports of modules listed below the importer: " + ", ".join(upward)
-    assert layout_order()["algorithms"] < layout_order()["config"] < layout_order()["tdil"]
+    assert layout_order()["envs"] < layout_order()["config"] < layout_order()["agent"] < layout_order()["run"]
+
+
+def test_old_module_paths_are_the_moved_modules():
+    """Users' `tdil_jax.<old>` imports still work, as the same module objects; the package
+    itself imports only the new paths (an old one would hide from the layering check)."""
+    import importlib
+
+    from tdil_jax._moved import MOVED
+
+    for old, new in MOVED.items():
+        assert importlib.import_module(f"tdil_jax.{old}") is importlib.import_module(f"tdil_jax.{new}")
+    from tdil_jax import sweep
+    assert sweep.__name__ == "tdil_jax.run.sweep"
+    modules = {module_name(p) for p in ROOT.rglob("*.py")}
+    stale = []
+    for path in ROOT.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module] if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 else [])
+            stale += [f"{module_name(path)}: {n}" for n in names if n.startswith("tdil_jax.") and n not in modules]
+            if isinstance(node, ast.ImportFrom) and node.module == "tdil_jax":
+                stale += [f"{module_name(path)}: tdil_jax.{a.name}" for a in node.names if a.name in MOVED]
+    assert stale == [], "imports of old module paths: " + ", ".join(stale)

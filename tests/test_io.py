@@ -1,4 +1,4 @@
-"""The shared IO (tdil_jax.io) and the one eval row (tdil_jax.metrics)."""
+"""The shared IO (tdil_jax.io) and the one eval row (tdil_jax.run.metrics)."""
 
 import dataclasses
 import json
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tdil_jax import io
-from tdil_jax.metrics import BLIND_KEY, eval_row
+from tdil_jax.run.metrics import BLIND_KEY, eval_row
 
 
 def test_json_encoder_knows_numpy_jax_paths_dataclasses_sets():

@@ -10,8 +10,8 @@ import jax
 import pytest
 
 from tdil_jax import demos
-from tdil_jax.algorithms import make_trainer
-from tdil_jax.trainer import make_sac_trainer
+from tdil_jax.config.algorithms import make_trainer
+from tdil_jax.agent.trainer import make_sac_trainer
 
 from conftest import tiny_tdil
 

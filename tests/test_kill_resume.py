@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tdil_jax.checkpoint import Checkpointer
+from tdil_jax.io.checkpoint import Checkpointer
 
 from conftest import sigkill_during_a_checkpoint_write, tiny_cli
 

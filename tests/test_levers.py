@@ -7,9 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tdil_jax import batching, demos, sweep_spec
+from tdil_jax.run import batching, sweep_spec
+from tdil_jax import demos
 from tdil_jax.config import ConfigError
-from tdil_jax.tdil import make_tdil_trainer
+from tdil_jax.agent.tdil import make_tdil_trainer
 
 from conftest import tiny_tdil
 
@@ -45,8 +46,8 @@ def test_levers_act_per_run_in_one_program(lever_runs):
 def test_q_start_gate_freezes_the_temperature_and_leaves_bc_alone():
     """Gated (q_start): the actor step moves neither alpha nor its optimiser, nor the actor
     unless BC is inside the step, where it is BC's step alone; open, it is SAC's actor step."""
-    from tdil_jax import levers
-    from tdil_jax.sac import SAC
+    from tdil_jax.agent import levers
+    from tdil_jax.agent.sac import SAC
 
     sac = SAC(tiny_tdil(), 2, 2)
     s = sac.init(jax.random.PRNGKey(0))
@@ -79,7 +80,7 @@ def test_q_start_keeps_alpha_at_its_initial_value_while_gated(point_demo_path):
 def test_actor_out_scale_and_bc_own_optimizer(point_demo_path):
     """actor_out_scale shrinks only the actor's output kernel at init; bc_own_optimizer gives
     step 7 an Adam state of its own, and the actor's optimiser then counts only step 4."""
-    from tdil_jax.sac import SAC
+    from tdil_jax.agent.sac import SAC
 
     p1 = SAC(tiny_tdil(), 2, 2).init(jax.random.PRNGKey(0)).actor_params["params"]["MLP_0"]
     p2 = SAC(tiny_tdil(actor_out_scale=0.01), 2, 2).init(jax.random.PRNGKey(0)).actor_params["params"]["MLP_0"]

@@ -1,4 +1,4 @@
-"""Tests for tdil_jax.logger: metric files, TensorBoard, progress bar."""
+"""Tests for tdil_jax.io.logger: metric files, TensorBoard, progress bar."""
 
 import csv
 import struct
@@ -6,7 +6,7 @@ import struct
 import numpy as np
 import pytest
 
-from tdil_jax import logger as lg
+from tdil_jax.io import logger as lg
 
 
 def _read_csv(path):

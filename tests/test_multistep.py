@@ -9,12 +9,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tdil_jax import buffer, demos, results, sweep_spec
+from tdil_jax.agent import buffer
+from tdil_jax import demos
+from tdil_jax.run import results, sweep_spec
 from tdil_jax.config import ConfigError, default_multistep_weights
 from tdil_jax.envs import BatchedEnv, make_env
-from tdil_jax.rollout import make_env_step
-from tdil_jax.tdil import make_tdil_trainer
-from tdil_jax.types import Transition
+from tdil_jax.agent.rollout import make_env_step
+from tdil_jax.agent.tdil import make_tdil_trainer
+from tdil_jax.envs.types import Transition
 
 from conftest import tiny_cli, tiny_tdil
 from test_tdil import callback_primitives
@@ -136,8 +138,8 @@ def test_set_flags_parse_the_tuples():
 # --- reward ------------------------------------------------------------------------------
 
 def test_head_rewards_share_the_hidden_layers_on_every_path():
-    from tdil_jax import rewards
-    from tdil_jax.networks import PairDiscriminator
+    from tdil_jax.agent import rewards
+    from tdil_jax.agent.networks import PairDiscriminator
 
     net = PairDiscriminator((16, 16), num_heads=3)
     x = jax.random.normal(jax.random.PRNGKey(0), (8, 3))

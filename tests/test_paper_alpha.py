@@ -13,7 +13,7 @@ import pytest
 
 from tdil_jax import demos, paper, report
 from tdil_jax.config import make_config
-from tdil_jax.tdil import make_tdil_trainer
+from tdil_jax.agent.tdil import make_tdil_trainer
 
 from conftest import PAPER_TINY, paper_extra
 from test_sweep import _host, assert_close_leaves
@@ -57,7 +57,7 @@ def cli_seeds(paper_alpha, point_demo_path, tmp_path_factory):
 
 
 def _restore_final(run_dir, cfg_dir, demo_path):
-    from tdil_jax.checkpoint import Checkpointer
+    from tdil_jax.io.checkpoint import Checkpointer
 
     saved = json.loads((cfg_dir / "config.json").read_text())
     cfg = make_config("point", {k: v for k, v in saved["config"].items() if k != "env"})

@@ -1,4 +1,4 @@
-"""Tests for tdil_jax.plots: learning curves and bands over seeds (moved from test_logger.py
+"""Tests for tdil_jax.io.plots: learning curves and bands over seeds (moved from test_logger.py
 when the plots left logger.py)."""
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from tdil_jax import plots as pl
+from tdil_jax.io import plots as pl
 
 
 def test_plot_curves_png(tmp_path):

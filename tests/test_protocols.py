@@ -1,4 +1,4 @@
-"""Robust evaluation (tdil_jax.protocols): perturbed protocols beside the nominal evaluation,
+"""Robust evaluation (tdil_jax.envs.protocols): perturbed protocols beside the nominal evaluation,
 from the same reset keys, through eval rows, summary.json, the sweep table, evaluate and report."""
 
 import json
@@ -8,11 +8,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tdil_jax import protocols, report, results
+from tdil_jax.envs import protocols
+from tdil_jax import report
+from tdil_jax.run import results
 from tdil_jax.config import ConfigError, make_config
 from tdil_jax.envs import make_env
-from tdil_jax.metrics import eval_row
-from tdil_jax.rollout import make_evaluator, protocol_envs
+from tdil_jax.run.metrics import eval_row
+from tdil_jax.agent.rollout import make_evaluator, protocol_envs
 
 from conftest import tiny_cli
 

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 from flax import struct
 
-from tdil_jax import algorithms, demos
+from tdil_jax.config import algorithms
+from tdil_jax import demos
 from tdil_jax.config import ConfigError, make_config
-from tdil_jax.rollout import make_config_evaluator
-from tdil_jax.trainer import build_trainer, make_base, sac_update
+from tdil_jax.agent.rollout import make_config_evaluator
+from tdil_jax.agent.trainer import build_trainer, make_base, sac_update
 
 from conftest import tiny_cli
 
@@ -65,7 +66,8 @@ def _rows(run_dir):
 
 
 def test_a_registered_learner_trains_resumes_and_evaluates(tmp_path, point_demo_path, capsys):
-    from tdil_jax import cli, evaluate, train
+    from tdil_jax.run import cli
+    from tdil_jax import evaluate, train
 
     with pytest.raises(ConfigError, match="unknown algorithm.*goal"):   # the registry is the list
         make_config("point", {"algo": "gaol"})

@@ -195,7 +195,7 @@ def _poison_second_chunk(monkeypatch, what):
     import jax
     import jax.numpy as jnp
 
-    from tdil_jax import algorithms
+    from tdil_jax.config import algorithms
 
     real = algorithms.make_trainer
 
@@ -223,11 +223,11 @@ def _poison_second_chunk(monkeypatch, what):
 def test_nan_guard_keeps_last_good_checkpoint(capsys, monkeypatch, tmp_path, point_demo_path, what, quantity):
     import jax
 
-    from tdil_jax import loop
-    from tdil_jax.checkpoint import Checkpointer
-    from tdil_jax.runs import one_run
+    from tdil_jax.run import loop
+    from tdil_jax.io.checkpoint import Checkpointer
+    from tdil_jax.run.runs import one_run
     from tdil_jax.envs import make_env
-    from tdil_jax.tdil import make_tdil_trainer
+    from tdil_jax.agent.tdil import make_tdil_trainer
 
     _poison_second_chunk(monkeypatch, what)
     out = tmp_path / "run"
@@ -240,7 +240,7 @@ def test_nan_guard_keeps_last_good_checkpoint(capsys, monkeypatch, tmp_path, poi
     ck = Checkpointer(out / "checkpoints", keep=None)
     assert ck.latest_step() == 328  # the NaN chunk was not checkpointed
     monkeypatch.undo()
-    cfg, _ = __import__("tdil_jax.cli", fromlist=["x"]).resume_config(str(out))
+    cfg, _ = __import__("tdil_jax.run.cli", fromlist=["x"]).resume_config(str(out))
     from tdil_jax import demos
     tr = make_tdil_trainer(cfg, demos.load(point_demo_path, cfg.num_demos, obs_size=2, action_size=2),
                            make_env("point"))

@@ -4,7 +4,7 @@ import jax
 import numpy as np
 import pytest
 
-from tdil_jax.trainer import make_sac_trainer
+from tdil_jax.agent.trainer import make_sac_trainer
 
 from conftest import tiny
 
@@ -72,7 +72,7 @@ def test_uniform_warmup_fills_the_buffer_with_uniform_actions():
     """warmup_actions=uniform: the warm-up's actions are uniform in [-1, 1] (mean ~0, variance
     ~1/3), not the initial policy's; the default keeps the policy's."""
     from tdil_jax.config import make_config
-    from tdil_jax.trainer import make_sac_trainer
+    from tdil_jax.agent.trainer import make_sac_trainer
 
     def warm_actions(kind):
         cfg = make_config("point", {"warmup_actions": kind, "warmup_steps": 2000, "num_envs": 4,

@@ -5,7 +5,7 @@ import pytest
 
 from tdil_jax import demos
 from tdil_jax.envs import BatchedEnv, make_env
-from tdil_jax.rollout import replay
+from tdil_jax.agent.rollout import replay
 
 SHIPPED = demos.shipped()
 RESIM_STEPS = 20

@@ -1,4 +1,4 @@
-"""Seeds and sweeps in one program (tdil_jax.sweep): batched == single runs, seeds differ,
+"""Seeds and sweeps in one program (tdil_jax.run.sweep): batched == single runs, seeds differ,
 sharded == unsharded (4 simulated host devices, in a subprocess), static sweeps refused,
 per-run sweep values, and the --seeds command line."""
 
@@ -14,10 +14,12 @@ import jax
 import numpy as np
 import pytest
 
-from tdil_jax import batching, demos, hparams, results, sweep, sweep_spec
+from tdil_jax.run import batching, results, sweep, sweep_spec
+from tdil_jax import demos
+from tdil_jax.config import hparams
 from tdil_jax.config import ConfigError, make_config
-from tdil_jax.runs import run_slice
-from tdil_jax.tdil import make_tdil_trainer
+from tdil_jax.run.runs import run_slice
+from tdil_jax.agent.tdil import make_tdil_trainer
 
 from conftest import sigkill_during_a_checkpoint_write, tiny_tdil
 
@@ -171,8 +173,10 @@ _SHARDED_SCRIPT = textwrap.dedent("""
     sys.path.insert(0, {tests!r}); sys.path.insert(0, {root!r})
     import jax, numpy as np
     assert jax.device_count() == 4, jax.devices()
-    from tdil_jax import batching, demos, hparams, sweep
-    from tdil_jax.tdil import make_tdil_trainer
+    from tdil_jax.run import batching, sweep
+    from tdil_jax import demos
+    from tdil_jax.config import hparams
+    from tdil_jax.agent.tdil import make_tdil_trainer
     from conftest import tiny_cli, tiny_tdil
     demo = demos.load({demo!r}, 1, obs_size=2, action_size=2)
     tr = make_tdil_trainer(tiny_tdil(**{eq!r}), demo)
@@ -332,7 +336,7 @@ def _rows(run_dir):
 
 
 def _raw_checkpoint(d, step=None):
-    from tdil_jax.checkpoint import Checkpointer
+    from tdil_jax.io.checkpoint import Checkpointer
 
     ck = Checkpointer(d, keep=None)
     step = ck.latest_step() if step is None else step
@@ -373,7 +377,7 @@ def test_sigkill_of_a_sweep_during_a_checkpoint_write_then_resume(batched, sweep
     process this test starts is the one it kills)."""
     import signal
 
-    from tdil_jax.checkpoint import Checkpointer
+    from tdil_jax.io.checkpoint import Checkpointer
 
     cfg, bt = _sweep_program(batched, point_demo_path, checkpoint_every=40)  # a checkpoint per chunk
     base = make_config("point").to_dict()
@@ -402,7 +406,7 @@ def test_sigkill_of_a_sweep_during_a_checkpoint_write_then_resume(batched, sweep
 
 def test_sweep_selects_each_runs_own_models(sweep_dirs, demo):
     """Each run's best-blind model is its own policy of the step its relative reward peaked."""
-    from tdil_jax.checkpoint import Checkpointer
+    from tdil_jax.io.checkpoint import Checkpointer
 
     straight, _, _ = sweep_dirs
     sel = json.loads((straight / "selection.json").read_text())
@@ -455,7 +459,7 @@ def test_sweep_nan_guard_keeps_the_last_good_checkpoints(batched, demo, point_de
     before checkpointing it, naming the run; every run's chunk-1 checkpoint is intact."""
     import jax.numpy as jnp
 
-    from tdil_jax import loop
+    from tdil_jax.run import loop
 
     cfg, bt = _sweep_program(batched, point_demo_path, checkpoint_every=40)
     calls = []

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tdil_jax import demos
-from tdil_jax.tdil import make_tdil_trainer
+from tdil_jax.agent.tdil import make_tdil_trainer
 
 from conftest import tiny_cli, tiny_tdil
 

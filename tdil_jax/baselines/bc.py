@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from tdil_jax import algorithms
-from tdil_jax.trainer import Trainer, UpdateCarry, build_trainer, make_base
-from tdil_jax.types import expert_data, sample_expert
+from tdil_jax.config import algorithms
+from tdil_jax.agent.trainer import Trainer, UpdateCarry, build_trainer, make_base
+from tdil_jax.envs.types import expert_data, sample_expert
 
 
 def make_bc_trainer(cfg, demo, env=None) -> Trainer:

@@ -17,14 +17,14 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tdil_jax import algorithms
-from tdil_jax import buffer as buffer_lib
-from tdil_jax import discriminator as disc_lib
-from tdil_jax.networks import PairDiscriminator
-from tdil_jax.hparams import opt_state_of
-from tdil_jax.sac import adam, grad_step
-from tdil_jax.trainer import Trainer, UpdateCarry, build_trainer, make_base
-from tdil_jax.types import ExpertData, expert_data, sample_expert
+from tdil_jax.config import algorithms
+from tdil_jax.agent import buffer as buffer_lib
+from tdil_jax.agent import discriminator as disc_lib
+from tdil_jax.agent.networks import PairDiscriminator
+from tdil_jax.config.hparams import opt_state_of
+from tdil_jax.agent.sac import adam, grad_step
+from tdil_jax.agent.trainer import Trainer, UpdateCarry, build_trainer, make_base
+from tdil_jax.envs.types import ExpertData, expert_data, sample_expert
 
 
 @struct.dataclass

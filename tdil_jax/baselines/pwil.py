@@ -19,9 +19,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tdil_jax import algorithms
-from tdil_jax.trainer import Trainer, build_trainer, make_base, sac_update
-from tdil_jax.types import Transition
+from tdil_jax.config import algorithms
+from tdil_jax.agent.trainer import Trainer, build_trainer, make_base, sac_update
+from tdil_jax.envs.types import Transition
 
 
 @struct.dataclass

@@ -29,7 +29,7 @@ class Demo:
       init_qpos: [E, nq] initial simulator positions.
       init_qvel: [E, nv] initial simulator velocities.
       init_task: [E, m] the task parameters each episode's reset drew (the door's
-        position; m = 0 for envs without any), see `tdil_jax.rollout.replay`.
+        position; m = 0 for envs without any), see `tdil_jax.agent.rollout.replay`.
       metadata: the JSON metadata of the file ({} when there is none).
     """
 

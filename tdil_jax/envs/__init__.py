@@ -49,7 +49,7 @@ def env_kwargs(name: str) -> dict[str, Any]:
     return dict(MJX_ENVS.get(name, {}))
 
 
-# envs whose reset takes a noise scale (the `reset_noise` evaluation protocol, tdil_jax.protocols)
+# envs whose reset takes a noise scale (the `reset_noise` evaluation protocol, tdil_jax.envs.protocols)
 RESET_NOISE_ENVS: tuple[str, ...] = (*MJX_ENVS, "point")
 
 

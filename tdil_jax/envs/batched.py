@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tdil_jax.types import Transition
+from tdil_jax.envs.types import Transition
 
 
 @struct.dataclass

@@ -16,9 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from tdil_jax import buffer as buffer_lib
-from tdil_jax import discriminator as disc_lib
-from tdil_jax import rewards as rewards_lib
+from tdil_jax.agent import buffer as buffer_lib
+from tdil_jax.agent import discriminator as disc_lib
+from tdil_jax.agent import rewards as rewards_lib
 from tdil_jax.gridworld import layout
 from tdil_jax.gridworld.config import AgentConfig
 from tdil_jax.gridworld.env import GridWorld
@@ -27,8 +27,8 @@ from tdil_jax.gridworld.losses import make_losses
 from tdil_jax.gridworld.networks import CellMLP, TwinQ, multistep_network
 from tdil_jax.gridworld.state import (DiscState, GridTrainer, GridTrainState, compact, expand,
                                       expert_on_device)
-from tdil_jax.networks import PairDiscriminator
-from tdil_jax.sac import SACState, adam, grad_step
+from tdil_jax.agent.networks import PairDiscriminator
+from tdil_jax.agent.sac import SACState, adam, grad_step
 
 
 def l2_reward_map(env: GridWorld) -> jax.Array:

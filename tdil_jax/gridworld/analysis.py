@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax import discriminator as disc_lib
+from tdil_jax.agent import discriminator as disc_lib
 from tdil_jax.gridworld import layout
 from tdil_jax.gridworld.config import AgentConfig
 from tdil_jax.gridworld.env import GridWorld
@@ -20,8 +20,8 @@ from tdil_jax.gridworld.layout import NUM_ACTIONS, GridConfig, proximity_sets, r
 from tdil_jax.gridworld.networks import multistep_network
 from tdil_jax.gridworld.runner import RunResult, select
 from tdil_jax.gridworld.state import GridTrainer
-from tdil_jax.networks import PairDiscriminator
-from tdil_jax.sac import adam, grad_step
+from tdil_jax.agent.networks import PairDiscriminator
+from tdil_jax.agent.sac import adam, grad_step
 
 
 def greedy_steps(trainer: GridTrainer, actor_params, start=None) -> int:

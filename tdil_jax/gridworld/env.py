@@ -23,7 +23,7 @@ from flax import struct
 from tdil_jax.gridworld.layout import NUM_ACTIONS, GridConfig, cell_xy, shortest_path, transition_table
 from tdil_jax.gridworld.layout import (distances_to, distances_to_goal, proximity_sets,  # noqa: F401 (re-exported)
                                        reachability, reachability_within, within_k_steps)
-from tdil_jax.types import Transition
+from tdil_jax.envs.types import Transition
 
 
 @struct.dataclass

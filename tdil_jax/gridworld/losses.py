@@ -4,7 +4,7 @@
 loss reads, the differentiated ones first (as Brax's `make_losses`). The policy is a
 softmax over the 4 moves and the critic has twin Q heads [..., 2, 4], so every expectation
 over actions is an exact sum. The discriminators' losses are the library's
-(`tdil_jax.discriminator`).
+(`tdil_jax.agent.discriminator`).
 """
 
 from __future__ import annotations

@@ -11,14 +11,14 @@ import jax.numpy as jnp
 
 from tdil_jax.gridworld.config import AgentConfig
 from tdil_jax.gridworld.layout import NUM_ACTIONS
-from tdil_jax.networks import PairDiscriminator
+from tdil_jax.agent.networks import PairDiscriminator
 
 
 class CellMLP(nn.Module):
     """A ReLU MLP on a one-hot cell observation, its first layer read as a table row.
 
     Dense(one_hot(c)) = W[c] + b, so the first layer is an `nn.Embed` lookup: the same
-    function as `tdil_jax.networks.MLP` on the one-hot vector, without multiplying by the
+    function as `tdil_jax.agent.networks.MLP` on the one-hot vector, without multiplying by the
     zeros. With no hidden layers it is a plain table [num_cells, out_size]."""
 
     num_cells: int

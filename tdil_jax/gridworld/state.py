@@ -10,12 +10,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tdil_jax import buffer as buffer_lib
+from tdil_jax.agent import buffer as buffer_lib
 from tdil_jax.gridworld.config import AgentConfig
 from tdil_jax.gridworld.env import GridState, GridWorld
 from tdil_jax.gridworld.layout import NUM_ACTIONS
-from tdil_jax.sac import SACState
-from tdil_jax.types import Transition
+from tdil_jax.agent.sac import SACState
+from tdil_jax.envs.types import Transition
 
 
 @struct.dataclass

@@ -8,8 +8,8 @@ from typing import Any, Optional
 
 import numpy as np
 
-from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY
-from tdil_jax.protocols import metric_names as protocol_names
+from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY
+from tdil_jax.envs.protocols import metric_names as protocol_names
 
 SELECTED = ("last", "oracle", "blind")   # the selected models of a run, in the order they are reported
 
@@ -51,7 +51,7 @@ def normalize_summary(summary: dict, demo_return: float) -> dict:
     """`summary_returns` with `*_normalized` beside each selected model's return (robust ones too)."""
     for k in SELECTED:
         summary[f"{k}_normalized"] = normalized(summary[f"{k}_return"], demo_return)
-        for r in summary.get("robust", {}).values():   # perturbed protocols (tdil_jax.protocols)
+        for r in summary.get("robust", {}).values():   # perturbed protocols (tdil_jax.envs.protocols)
             r[f"{k}_normalized"] = normalized(r[f"{k}_return"], demo_return)
     return summary
 

@@ -30,11 +30,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax.checkpoint import CheckpointMismatch, Checkpointer
+from tdil_jax.io.checkpoint import CheckpointMismatch, Checkpointer
 from tdil_jax.io import write_json
-from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY
-from tdil_jax.protocols import metric_names as protocol_names
-from tdil_jax.runs import Runs, saved_state
+from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY
+from tdil_jax.envs.protocols import metric_names as protocol_names
+from tdil_jax.run.runs import Runs, saved_state
 
 FORMAT_VERSION = 1
 # What a checkpoint's structure depends on besides tdil_jax itself (the train state holds MJX

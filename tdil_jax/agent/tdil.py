@@ -20,19 +20,19 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tdil_jax import algorithms
-from tdil_jax import buffer as buffer_lib
-from tdil_jax import discriminator as disc_lib
-from tdil_jax import hparams as hparams_lib
-from tdil_jax import levers
-from tdil_jax import rewards as rewards_lib
-from tdil_jax.validation import VARIANTS
-from tdil_jax.hparams import Hparams, opt_state_of
-from tdil_jax.networks import Actor, PairDiscriminator
-from tdil_jax.rollout import make_config_evaluator
-from tdil_jax.sac import adam, grad_step
-from tdil_jax.trainer import Trainer, TrainState, UpdateCarry, build_trainer, make_base
-from tdil_jax.types import ExpertData, Transition, expert_batch, expert_data, expert_indices, sample_expert  # noqa: F401
+from tdil_jax.config import algorithms
+from tdil_jax.agent import buffer as buffer_lib
+from tdil_jax.agent import discriminator as disc_lib
+from tdil_jax.config import hparams as hparams_lib
+from tdil_jax.agent import levers
+from tdil_jax.agent import rewards as rewards_lib
+from tdil_jax.config.validation import VARIANTS
+from tdil_jax.config.hparams import Hparams, opt_state_of
+from tdil_jax.agent.networks import Actor, PairDiscriminator
+from tdil_jax.agent.rollout import make_config_evaluator
+from tdil_jax.agent.sac import adam, grad_step
+from tdil_jax.agent.trainer import Trainer, TrainState, UpdateCarry, build_trainer, make_base
+from tdil_jax.envs.types import ExpertData, Transition, expert_batch, expert_data, expert_indices, sample_expert  # noqa: F401
 
 # (s', s^e) pairs per block of the amortised relabel: at a 128-wide D that is 128 MiB of fp32
 # activations per hidden layer and run (bench/relabel_memory.py measured the peak and the speed)
@@ -292,7 +292,7 @@ def blind_scorer(cfg, obs_size: int, action_size: int):
 
 
 def update_cost(cfg, obs_size: int, action_size: int, n_expert: int, mlp_flops) -> tuple[float, float]:
-    """TDIL's per-update cost beyond SAC's (tdil_jax/cpu_note.py's model): MLP FLOPs of the
+    """TDIL's per-update cost beyond SAC's (tdil_jax/run/cpu_note.py's model): MLP FLOPs of the
     expert-critic step, the D step on 3B pairs and the BC step (forward + backward = 3x
     forward), and the (s', s_e) pairs of R_TDIL: 2B x N per batch, or, amortised, one
     inserted transition's N per env step plus the periodic whole-buffer relabel."""

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from tdil_jax.io import atomic_open
-from tdil_jax.logger import format_value
+from tdil_jax.io.logger import format_value
 
 __all__ = ["plot_curves", "band_curves", "plot_bands"]
 

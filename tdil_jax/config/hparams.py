@@ -8,7 +8,7 @@ Every non-static `Config` field is declared once, in config.py, as `_hp` (a coef
   * a learning rate lives in its optimiser's optax `inject_hyperparams` state; the train-state
     dataclass field holding that state is declared `opt_state_of("<field>")`, and
     `lr_state_paths` finds every one in a state;
-  * `sweepable(learner)` is what one program may vary per run (tdil_jax/sweep_spec.py).
+  * `sweepable(learner)` is what one program may vary per run (tdil_jax/run/sweep_spec.py).
 """
 
 from __future__ import annotations

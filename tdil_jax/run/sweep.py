@@ -1,8 +1,8 @@
 """The `--seeds/--sweep` program: seeds x sweep values as R runs of one vmapped, device-sharded
-program (tdil_jax/batching.py, tdil_jax/sweep_spec.py) driven by `loop.run` (one metrics row
+program (tdil_jax/run/batching.py, tdil_jax/run/sweep_spec.py) driven by `loop.run` (one metrics row
 per run and chunk with `seed=` the run's id, a checkpoint per run under out/run{i}/checkpoints,
 stacked selected models, resume), then the results table (results.json) of mean +- std over
-seeds per sweep value (tdil_jax/results.py).
+seeds per sweep value (tdil_jax/run/results.py).
 """
 
 from __future__ import annotations
@@ -14,17 +14,18 @@ from typing import Optional
 import jax
 import numpy as np
 
-from tdil_jax import algorithms, loop
-from tdil_jax.batching import BatchedTrainer, make_batched, placer, run_seeds, seed_keys
+from tdil_jax.config import algorithms
+from tdil_jax.run import loop
+from tdil_jax.run.batching import BatchedTrainer, make_batched, placer, run_seeds, seed_keys
 from tdil_jax.config import Config, ConfigError
 from tdil_jax.demos import load_for
 from tdil_jax.io import write_json
-from tdil_jax.logger import read_jsonl
-from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, robust_panel
-from tdil_jax.plots import plot_curves
-from tdil_jax.results import format_table, format_value, summarize
-from tdil_jax.runs import Runs
-from tdil_jax.sweep_spec import apply_sweep, parse_sweep, sweep_config, value_columns
+from tdil_jax.io.logger import read_jsonl
+from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY, robust_panel
+from tdil_jax.io.plots import plot_curves
+from tdil_jax.run.results import format_table, format_value, summarize
+from tdil_jax.run.runs import Runs
+from tdil_jax.run.sweep_spec import apply_sweep, parse_sweep, sweep_config, value_columns
 
 
 def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple] = None,

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tdil_jax.validation import ConfigError
+from tdil_jax.config.validation import ConfigError
 
 
 @dataclasses.dataclass(frozen=True)

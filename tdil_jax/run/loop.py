@@ -1,7 +1,7 @@
 """The short host loop between jitted chunks: evaluation, model selection, logging,
 checkpoints, progress. Nothing here runs inside jit. One chunk = `cfg.chunk_env_steps`
 environment steps. The same loop drives one run (a `Trainer`) and R runs of one program
-(`runs.Runs`, built by `sweep.run_sweep`): the run directory is tdil_jax/rundir.py's
+(`runs.Runs`, built by `sweep.run_sweep`): the run directory is tdil_jax/run/rundir.py's
 layout, with metrics.jsonl/.csv, tb/ and learning_curve.png beside it (R runs: one row per
 run and chunk, `seed` = the run's id).
 """
@@ -17,11 +17,11 @@ import jax
 import numpy as np
 
 from tdil_jax.io import write_json
-from tdil_jax.logger import MetricsLogger, Progress, read_jsonl
-from tdil_jax.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
-from tdil_jax.plots import plot_curves
-from tdil_jax.rundir import FORMAT_VERSION, Checkpoints, Selection, package_versions
-from tdil_jax.runs import Runs, one_run
+from tdil_jax.io.logger import MetricsLogger, Progress, read_jsonl
+from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
+from tdil_jax.io.plots import plot_curves
+from tdil_jax.run.rundir import FORMAT_VERSION, Checkpoints, Selection, package_versions
+from tdil_jax.run.runs import Runs, one_run
 
 EVAL_PROGRESS = (("ret", "eval/return"), ("succ", SUCCESS_KEY), ("rel", BLIND_KEY))  # on the bar after an eval
 
@@ -43,7 +43,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     """Trains to `cfg.total_env_steps`, writing metrics, checkpoints and curves under out_dir.
 
     One run of `trainer` by default; with `runs`, its R runs in lockstep, each with its own
-    metrics rows, checkpoints and selected models (tdil_jax/rundir.py). Each evaluation's row
+    metrics rows, checkpoints and selected models (tdil_jax/run/rundir.py). Each evaluation's row
     is `metrics.eval_row` (with the relative reward used for blind selection when the trainer
     scores episodes, and the return normalised by `demo_return` when given). With
     `deadline_s`, the run stops (evaluated and checkpointed) after the first chunk that ends

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from tdil_jax.config import ConfigError
-from tdil_jax.trainer import iterations_done
+from tdil_jax.agent.trainer import iterations_done
 
 
 class BatchedTrainer(NamedTuple):

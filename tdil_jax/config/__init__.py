@@ -1,11 +1,11 @@
 """Run configuration: one frozen, validated dataclass shared by the CLIs and notebooks.
 
-Presets per environment live in code (tdil_jax/presets.py: the fast default); YAML files only
+Presets per environment live in code (tdil_jax/config/presets.py: the fast default); YAML files only
 override fields. Named configs are the repository's `configs/NAME.yaml`
 (`--config reference`: the authors' setting); `Config.preset` records which one a run used.
 Every field is documented where it is declared. Fields marked ``static`` fix shapes or loop
 lengths (they change the compiled program). Every other field is declared, once, with how a
-run reads it, which is also how one program varies it per run (tdil_jax/hparams.py derives
+run reads it, which is also how one program varies it per run (tdil_jax/config/hparams.py derives
 the rest from these declarations):
   _hp     a coefficient the compiled program reads from `TrainState.hparams`, for the
           learners named in `reads`
@@ -23,12 +23,12 @@ import typing
 from pathlib import Path
 from typing import Any, Mapping
 
-from tdil_jax import algorithms
-from tdil_jax.algorithms import LEARNERS
-from tdil_jax.presets import CPU_PRESET, PRESETS
-from tdil_jax.validation import REWARD_PATHS, ConfigError, default_multistep_weights, validate  # noqa: F401
+from tdil_jax.config import algorithms
+from tdil_jax.config.algorithms import LEARNERS
+from tdil_jax.config.presets import CPU_PRESET, PRESETS
+from tdil_jax.config.validation import REWARD_PATHS, ConfigError, default_multistep_weights, validate  # noqa: F401
 
-# LEARNERS (tdil_jax/algorithms.py): the coefficient sets a field's `reads` may name
+# LEARNERS (tdil_jax/config/algorithms.py): the coefficient sets a field's `reads` may name
 _SAC = ("sac", "tdil", "gail", "pwil")   # the learners that train SAC's critic and temperature
 
 
@@ -89,7 +89,7 @@ class Config:
         0, "uniform random actions at the start of each evaluation episode (the paper's Adroit "
         "protocol: 5)", static=True)
     eval_protocols: tuple[str, ...] = _f(
-        (), "perturbed evaluations run beside the nominal one at every eval (tdil_jax.protocols): "
+        (), "perturbed evaluations run beside the nominal one at every eval (tdil_jax.envs.protocols): "
         "random_start:K (K uniform random first actions) and reset_noise:S (reset noise scale S), "
         "e.g. random_start:20,reset_noise:0.05; the MuJoCo presets set two. Selection stays nominal",
         static=True)
@@ -167,7 +167,7 @@ class Config:
     q_start: float = _hp(0.0, "> 0: SAC's actor loss (alpha log pi - Q) enters only after this many gradient "
                          "updates; before, the actor learns from BC alone and alpha stays at its value while "
                          "D_hat and the critic learn from the BC policy's data (a BC warm start, "
-                         "tdil_jax/levers.py); 0: from the first update (the paper)", ("tdil",), switch=True)
+                         "tdil_jax/agent/levers.py); 0: from the first update (the paper)", ("tdil",), switch=True)
     bc_own_optimizer: bool = _f(False, "true: step 7's BC step has an Adam state of its own (learning rate "
                                 "bc_lr) instead of sharing the actor's with step 4 (the paper's code)", static=True)
     bc_lr: float = _lr(3e-4, "learning rate of BC's own Adam (bc_own_optimizer)", ("tdil",),
@@ -175,7 +175,7 @@ class Config:
     actor_out_scale: float = _f(1.0, "the actor's output layer's initial kernel is Flax's default times this "
                                 "(e.g. 0.01, small as in PyTorch-style inits, so the initial mean actions sit "
                                 "near 0, where tanh is not saturated); 1: Flax's default", static=True)
-    reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.rewards)", static=True)
+    reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.agent.rewards)", static=True)
     relabel_every: int = _f(
         0, "0: every sampled batch is relabelled from D_hat (the reference). K > 0: amortised: "
         "R_TDIL is stored at insert time and the whole buffer and demo are relabelled from D_hat "

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from tdil_jax.config import REWARD_PATHS
-from tdil_jax.networks import PairDiscriminator
+from tdil_jax.agent.networks import PairDiscriminator
 
 
 def pair_probs_faithful(logit_fn, params, x, ys):

@@ -17,7 +17,7 @@ import time
 import jax
 import jax.numpy as jnp
 
-from tdil_jax import algorithms
+from tdil_jax.config import algorithms
 from tdil_jax.config import Config
 
 # the `--cpu` short look, meant to finish in about 10 minutes on an idle 2-core CPU; measured:
@@ -63,8 +63,8 @@ def _median_s(fn, reps: int = 3) -> float:
 
 def measured_rates(cfg: Config, obs_size: int, expert_next_obs) -> dict:
     """MLP FLOP/s (forward+backward at the run's batch and sizes) and reward pairs/s here."""
-    from tdil_jax import rewards
-    from tdil_jax.networks import MLP, PairDiscriminator
+    from tdil_jax.agent import rewards
+    from tdil_jax.agent.networks import MLP, PairDiscriminator
 
     net = MLP(tuple(cfg.hidden_sizes), 1)
     x = jax.random.normal(jax.random.PRNGKey(0), (cfg.batch_size, obs_size))

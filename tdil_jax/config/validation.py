@@ -6,10 +6,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from tdil_jax import algorithms
+from tdil_jax.config import algorithms
 
 VARIANTS = ("tdil+bc", "tdil+irl", "tdil")   # TDIL's variants (`Config.variant`)
-REWARD_PATHS = ("faithful", "split", "split_bf16")   # how R_TDIL is computed (tdil_jax.rewards, DESIGN.md §3)
+REWARD_PATHS = ("faithful", "split", "split_bf16")   # how R_TDIL is computed (tdil_jax.agent.rewards, DESIGN.md §3)
 
 
 class ConfigError(ValueError):
@@ -96,7 +96,7 @@ def validate(c) -> None:
 
 
 def _validate_protocols(c, need) -> None:
-    from tdil_jax import protocols
+    from tdil_jax.envs import protocols
     from tdil_jax.envs import RESET_NOISE_ENVS
 
     ps = c.eval_protocols

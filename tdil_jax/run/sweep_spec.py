@@ -1,7 +1,7 @@
 """What one program may vary per run: `--sweep FIELD=V1,V2,...` parsed, checked against the
 config, and set in batched states.
 
-Only dynamic settings can be swept, as config.py declares them (tdil_jax/hparams.py): the
+Only dynamic settings can be swept, as config.py declares them (tdil_jax/config/hparams.py): the
 coefficients in `state.hparams` (gamma, tau, disc_tau, alpha_pos, beta, bc_weight,
 actor_filter; pwil_scale, pwil_sharpness for PWIL; the tuple multistep_weights, one value
 written w1/w2/..., e.g. --sweep multistep_weights=1/0/0,0.5/0.3/0.2) and the learning rates,
@@ -19,8 +19,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax import algorithms
-from tdil_jax import hparams as hparams_lib
+from tdil_jax.config import algorithms
+from tdil_jax.config import hparams as hparams_lib
 from tdil_jax.config import Config, ConfigError
 
 # what one program may vary per run, all derived from config.py's declarations

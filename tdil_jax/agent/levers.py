@@ -1,5 +1,5 @@
 """TDIL's levers beyond the paper (issues 28 and 44), composed around SAC's own steps so that
-tdil_jax/sac.py stays plain SAC. Each lever is in the program only when its config switch is on;
+tdil_jax/agent/sac.py stays plain SAC. Each lever is in the program only when its config switch is on;
 off, the step is the paper's bit for bit (tests/test_reference_streams.py).
 
   fixed_alpha      the authors' per-task temperature instead of the learned one
@@ -17,7 +17,7 @@ from typing import Optional
 import jax
 import jax.numpy as jnp
 
-from tdil_jax.sac import SAC, SACState, actor_metrics, policy_aux, wmean
+from tdil_jax.agent.sac import SAC, SACState, actor_metrics, policy_aux, wmean
 
 
 def temperature(sac_state: SACState, hp, fixed: bool):

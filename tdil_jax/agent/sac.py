@@ -5,7 +5,7 @@ Losses (Haarnoja et al., 2018):
   critic  L_Q  = 1/2 sum_i E[(Q_i(s,a) - y)^2],  y = r + gamma (1 - d) (min_i Qbar_i(s',a') - alpha log pi(a'|s'))
   actor   L_pi = E[alpha log pi(a|s) - min_i Q_i(s,a)],  a ~ pi(.|s)
   alpha   L_a  = E[-log alpha (log pi(a|s) + H_target)],  H_target = -|A|
-A learner that changes L_pi (TDIL's levers, tdil_jax/levers.py) composes it from
+A learner that changes L_pi (TDIL's levers, tdil_jax/agent/levers.py) composes it from
 `actor_terms` and steps it with `actor_step` / `alpha_step`; `critic_step` takes the
 learner's reward and, optionally, a temperature other than exp(log alpha).
 Learning rates sit in the optimiser states (`optax.inject_hyperparams`; each state field is
@@ -22,9 +22,9 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from tdil_jax.hparams import Hparams, opt_state_of
-from tdil_jax.networks import MLP, Actor, TwinCritic, deterministic_action, sample_action
-from tdil_jax.types import Transition
+from tdil_jax.config.hparams import Hparams, opt_state_of
+from tdil_jax.agent.networks import MLP, Actor, TwinCritic, deterministic_action, sample_action
+from tdil_jax.envs.types import Transition
 
 
 @struct.dataclass
@@ -136,7 +136,7 @@ class SAC:
 
     def actor_terms(self, actor_params, critic_params, obs, key):
         """The per-state parts of L_pi for a ~ pi(.|s): (log pi(a|s) [B], min_i Q_i(s, a) [B],
-        (mean, log_std)), so a learner can weight, gate or rescale them (tdil_jax/levers.py)."""
+        (mean, log_std)), so a learner can weight, gate or rescale them (tdil_jax/agent/levers.py)."""
         mean, log_std = self.actor.apply(actor_params, obs)
         a, logp = sample_action(mean, log_std, key)
         q = jnp.min(self.critic.apply(critic_params, obs, a), -1)

@@ -40,7 +40,7 @@ def eval_row(ev: Mapping, demo_return: Optional[float] = None) -> dict:
                     BLIND_KEY: agent / expert if expert > 0 else float("nan")})
     if demo_return is not None:
         row["eval/normalized_return"] = ret / demo_return
-    for name in protocol_names(ev):   # perturbed evaluations (tdil_jax.protocols)
+    for name in protocol_names(ev):   # perturbed evaluations (tdil_jax.envs.protocols)
         r = float(np.mean(ev[f"{name}/return"]))
         row.update({f"eval/{name}/return": r, f"eval/{name}/return_std": float(np.std(ev[f"{name}/return"])),
                     f"eval/{name}/length": float(np.mean(ev[f"{name}/length"]))})
@@ -59,7 +59,7 @@ def protocol_names(ev: Mapping) -> list[str]:
 def robust_panel(protocol_specs) -> tuple[str, ...]:
     """The learning-curve panel of the normalised return, nominal and under each perturbed
     protocol of a config's `eval_protocols` (empty when there are none)."""
-    from tdil_jax.protocols import parse_all
+    from tdil_jax.envs.protocols import parse_all
 
     names = [p.name for p in parse_all(protocol_specs)]
     return ("eval/normalized_return", *(f"eval/{n}/normalized_return" for n in names)) if names else ()

@@ -12,7 +12,7 @@ import importlib
 from typing import Callable, Optional
 
 # the registry line of each shipped algorithm: its name -> the module that registers it
-BUILTIN = {"tdil": "tdil_jax.tdil", "bc": "tdil_jax.baselines.bc", "gail": "tdil_jax.baselines.gail",
+BUILTIN = {"tdil": "tdil_jax.agent.tdil", "bc": "tdil_jax.baselines.bc", "gail": "tdil_jax.baselines.gail",
            "pwil": "tdil_jax.baselines.pwil"}
 # the coefficient sets a Config field's `reads` may name (`Algorithm.learner`): plain SAC on the
 # env's reward (experts, and learners that add nothing to it) and each shipped algorithm's own

@@ -15,12 +15,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tdil_jax import buffer as buffer_lib
-from tdil_jax import hparams as hparams_lib
+from tdil_jax.agent import buffer as buffer_lib
+from tdil_jax.config import hparams as hparams_lib
 from tdil_jax.envs import BatchedEnv, EnvState, make_env, task_env, train_terminate
-from tdil_jax.hparams import Hparams
-from tdil_jax.rollout import make_config_evaluator, make_env_step, make_prefill
-from tdil_jax.sac import SAC, SACState
+from tdil_jax.config.hparams import Hparams
+from tdil_jax.agent.rollout import make_config_evaluator, make_env_step, make_prefill
+from tdil_jax.agent.sac import SAC, SACState
 
 
 @struct.dataclass
@@ -31,7 +31,7 @@ class TrainState:
     key: jax.Array           # raw uint32 PRNG key: the training stream
     env_steps: jax.Array     # int32, environment steps taken (all envs)
     grad_steps: jax.Array    # int32, gradient updates done
-    hparams: Hparams         # the dynamic coefficients the learner reads (tdil_jax/hparams.py)
+    hparams: Hparams         # the dynamic coefficients the learner reads (tdil_jax/config/hparams.py)
     extra: Any = None        # algorithm-specific state (TDIL: discriminators, demo)
 
 

@@ -9,7 +9,7 @@ from typing import Any
 # GPU-sized: many environments in parallel, several updates per iteration.
 _GPU = dict(num_envs=128, updates_per_env_step=0.5, batch_size=512, chunk_env_steps=25_600,
             eval_every=51_200, warmup_steps=8192)
-# Robust evaluation beside the nominal one (tdil_jax.protocols): 20 random first actions, and
+# Robust evaluation beside the nominal one (tdil_jax.envs.protocols): 20 random first actions, and
 # 10x the reset noise of hopper / walker2d (brax's scale 5e-3; 5x for humanoid's 1e-2, 5x for
 # halfcheetah's and ant's 0.1)
 _ROBUST = ("random_start:20", "reset_noise:0.05")

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax import buffer as buffer_lib
+from tdil_jax.agent import buffer as buffer_lib
 
 
 def eval_key(seed: int, env_steps: int):

@@ -27,7 +27,7 @@ def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> 
                         f"reference = the authors' setting in full) or a YAML file of overrides; "
                         f"default: the env's fast preset")
     p.add_argument("--cpu", action="store_true",
-                   help="the CPU preset: settings affordable on a few CPU cores (tdil_jax.presets.CPU_PRESET); "
+                   help="the CPU preset: settings affordable on a few CPU cores (tdil_jax.config.presets.CPU_PRESET); "
                         "the default for the MuJoCo tasks on a machine without an accelerator")
     p.add_argument("--gpu-preset", action="store_true",
                    help="keep the env's GPU-sized preset even on a machine without an accelerator")
@@ -65,7 +65,7 @@ def wants_cpu_preset(args) -> bool:
         return False
     import jax
 
-    from tdil_jax.cpu_note import is_mjx_task
+    from tdil_jax.run.cpu_note import is_mjx_task
 
     env = args.env or args.default_env
     return jax.default_backend() == "cpu" and is_mjx_task(env)
@@ -75,7 +75,7 @@ def print_cpu_preset_note(args, cfg) -> None:
     """The one line that says a run took the CPU preset by default (`wants_cpu_preset`); the
     commands print it once every check has passed, so a refused run's stderr stays one line."""
     if cfg.preset.startswith("cpu") and not getattr(args, "cpu", False):
-        print(f"note: no GPU here, so {cfg.env} runs the --cpu preset (tdil_jax.presets.CPU_PRESET, sized for a "
+        print(f"note: no GPU here, so {cfg.env} runs the --cpu preset (tdil_jax.config.presets.CPU_PRESET, sized for a "
               f"few CPU cores); pass --gpu-preset to run the GPU-sized preset anyway", file=sys.stderr, flush=True)
 
 
@@ -159,7 +159,7 @@ def main_guard(fn: Callable[[], int | None], debug: bool) -> int:
         quiet_library_warnings()
     from tdil_jax.demos import DemoError
     from tdil_jax.envs import EnvUnavailableError, UnknownEnvError
-    from tdil_jax.rundir import RunDirError
+    from tdil_jax.run.rundir import RunDirError
 
     try:
         return fn() or 0

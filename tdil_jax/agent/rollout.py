@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tdil_jax import buffer as buffer_lib
+from tdil_jax.agent import buffer as buffer_lib
 from tdil_jax.envs import BatchedEnv
 
 
@@ -73,7 +73,7 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
     paper's Adroit protocol: 5), drawn from a stream of their own so the resets are those of
     `random_steps=0`. An env that reports a per-step `state.metrics["success"]` also gets
     `success` [E]: 1 where an episode succeeded at any of its steps.
-    `protocols` (tdil_jax.protocols.Protocol) add the same episodes under each perturbation,
+    `protocols` (tdil_jax.envs.protocols.Protocol) add the same episodes under each perturbation,
     from the same reset keys: `random_start:K` takes K random first steps instead of
     `random_steps`; `reset_noise:S` resets with `reset_envs[p.name]`, the env built with that
     noise scale (`protocol_envs`). They report `<name>/return`, `<name>/length` (and
@@ -136,7 +136,7 @@ def make_config_evaluator(cfg, env, policy_fn, score_fn: Optional[Callable] = No
                           episodes: Optional[int] = None):
     """`make_evaluator` with a run's settings: its episodes, length, random first steps and
     evaluation protocols (`cfg.eval_protocols`, or `protocols` given as strings)."""
-    from tdil_jax.protocols import parse_all
+    from tdil_jax.envs.protocols import parse_all
 
     ps = parse_all(cfg.eval_protocols if protocols is None else protocols, cfg.episode_length)
     return make_evaluator(env, cfg.eval_episodes if episodes is None else episodes, cfg.episode_length,
