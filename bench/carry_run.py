@@ -16,14 +16,13 @@ R runs of one program (`bench/sac_backbone.py`: a checkpoint folder per run, run
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 from pathlib import Path
 
 import jax
 
-from tdil_jax.run import cli
+from tdil_jax.run.rundir import RunDir
 from tdil_jax.io.checkpoint import Checkpointer
 from tdil_jax.io import write_json
 from tdil_jax.run.runs import saved_state
@@ -40,8 +39,8 @@ def main(argv=None) -> int:
     run, dest = Path(a.run), Path(a.dest)
     if dest.exists():
         sys.exit(f"carry_run: {dest} exists; remove it or choose another DEST")
-    saved = json.loads((run / "config.json").read_text())
-    cfg, _ = cli.resume_config(str(run))
+    rd = RunDir(run)
+    saved, cfg = rd.saved(), rd.config()
     if saved.get("algo") != "sac-expert":
         sys.exit(f"carry_run: {run} was made by {saved.get('algo')!r}; only expert runs "
                  f"(python -m tdil_jax.expert) are supported")

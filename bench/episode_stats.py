@@ -22,6 +22,7 @@ import jax
 import numpy as np
 
 from tdil_jax.run import cli
+from tdil_jax.run.rundir import RunDir
 from tdil_jax import evaluate
 from tdil_jax.envs import make_env
 from tdil_jax.io import write_json
@@ -57,8 +58,8 @@ def main(argv=None) -> int:
 
 
 def _main(args) -> int:
-    run = Path(args.run)
-    cfg, _ = cli.resume_config(args.run)
+    run = RunDir(args.run)
+    cfg = run.config(flag="episode_stats")
     env = make_env(cfg.env)
     sac, params, step = evaluate.load_selected(run, args.which, cfg, env.observation_size, env.action_size)
     actor = params["actor"]

@@ -14,21 +14,21 @@ and seeds. The last row is the mean ± std over seeds at the largest common step
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from tdil_jax.io.logger import read_jsonl
+from tdil_jax.run.rundir import RunDir
 
 
 def run_seeds(run_dir: Path) -> dict[int, int]:
-    """{run index: seed} from a run directory's results.json ({} when it has none)."""
-    f = Path(run_dir) / "results.json"
-    if not f.is_file():
+    """{run index: seed} from a run directory's report ({} when it has none)."""
+    rd = RunDir(run_dir)
+    if not rd.has_report():
         return {}
-    return {int(r["run"]): int(r["seed"]) for r in json.loads(f.read_text()).get("runs", [])}
+    return {int(r["run"]): int(r["seed"]) for r in rd.report().get("runs", []) if r.get("run") is not None}
 
 
 def eval_rows(rows: list[dict], key: str, seeds: dict | None = None) -> dict[int, dict]:

@@ -27,6 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax.io import write_json  # noqa: E402
+from tdil_jax.run.rundir import RunDir  # noqa: E402
 
 RUNS = {"tdil": "TDIL+BC", "bc": "BC", "sac": "SAC (true reward)"}
 DIAG = ("td/acc_pos", "td/acc_easy", "td/acc_hard", "reward/agent", "reward/expert", "actor_filter_kept",
@@ -74,9 +75,10 @@ def main():
                             **{k: r[k] for k in ("eval/relative_reward",) if k in r}} for r in ev],
                  "diagnostics": [{"env_steps": r["env_steps"], **{k: r[k] for k in DIAG if k in r}}
                                  for r in rows]}
-        for f in ("config.json", "summary.json"):
-            if (d / f).is_file():
-                entry[f.split(".")[0]] = json.loads((d / f).read_text())
+        if (d / "config.json").is_file():
+            entry["config"] = json.loads((d / "config.json").read_text())
+        if RunDir(d).has_report():
+            entry["report"] = RunDir(d).report()
         if (d / "metrics.jsonl").is_file():
             shutil.copy(d / "metrics.jsonl", out / f"{name}_metrics.jsonl")
         if ev:

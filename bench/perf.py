@@ -30,12 +30,10 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tdil_jax.agent import buffer as buffer_lib  # noqa: E402
-from tdil_jax.agent import rewards as rewards_lib  # noqa: E402
 from tdil_jax.config import make_config  # noqa: E402
 from tdil_jax.demos import load_for  # noqa: E402
 from tdil_jax.envs import BatchedEnv, make_env  # noqa: E402

@@ -55,6 +55,7 @@ def copier(pairs, stop: threading.Event):
 
 def main(argv=None) -> int:
     from tdil_jax.run.results import format_table
+    from tdil_jax.run.rundir import RunDir
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True)
@@ -97,7 +98,7 @@ def main(argv=None) -> int:
         t0 = time.time()
         proc = subprocess.run(cmd, capture_output=True, text=True)
         d = runs / ("tdil" if name == "tdil+bc" else name)
-        res = json.loads((d / "results.json").read_text()) if (d / "results.json").is_file() else {}
+        res = RunDir(d).report() if RunDir(d).has_report() else {}
         result["programs"][name] = {"rc": proc.returncode, "wall_s": time.time() - t0,
                                     "stderr_tail": proc.stderr[-3000:], "env_steps": res.get("env_steps"),
                                     "table": res.get("table"),

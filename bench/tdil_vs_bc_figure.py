@@ -12,7 +12,6 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 
 from tdil_jax.io.logger import read_jsonl
 from tdil_jax.io.plots import band_curves

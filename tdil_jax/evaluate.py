@@ -13,10 +13,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported; use osmesa where EGL is missing
 
@@ -27,66 +25,34 @@ import numpy as np
 from tdil_jax.config import algorithms
 from tdil_jax.run import cli
 from tdil_jax import demos
-from tdil_jax.io.checkpoint import Checkpointer
 from tdil_jax.envs import BatchedEnv, task_env
 from tdil_jax.io import write_json
 from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.run.metrics import protocol_names
 from tdil_jax.agent.rollout import make_config_evaluator, rollout_sim_states
 from tdil_jax.agent.sac import SAC
-
-WHICH = ("last", "oracle", "blind")
-
-
-def run_algorithm(run_dir: Path):
-    """The registered algorithm that made the run in `run_dir` (None: an expert, plain SAC)."""
-    return algorithms.by_method(json.loads((run_dir / "config.json").read_text()).get("algo"))
+from tdil_jax.run.rundir import RunDir
 
 
-def load_selected(run_dir: Path, which: str, cfg, obs_size: int, action_size: int, run=None):
+
+def run_algorithm(rd: RunDir):
+    """The registered algorithm that made the run (None: an expert, plain SAC)."""
+    return algorithms.by_method(rd.algo)
+
+
+def load_selected(rd: RunDir, which: str, cfg, obs_size: int, action_size: int, run=None):
     """(SAC, the params saved for `which`, their step): the actor and what the run's algorithm
     keeps beside it (`Algorithm.rebuild`, built by the training factory); in a --seeds/--sweep
     directory, those of run `run` (its id, the `seed` of its metrics rows)."""
-    if which not in WHICH:
-        raise cli.UsageError(f"--which {which!r}: choose one of {', '.join(WHICH)}")
-    saved = json.loads((run_dir / "config.json").read_text())
-    runs, algo = saved.get("runs"), run_algorithm(run_dir)
+    algo = run_algorithm(rd)
     if which == "blind" and (algo is None or algo.scorer is None):
-        raise cli.UsageError(f"--which blind: the {saved.get('algo')!r} run in {str(run_dir)!r} has no blind selection "
+        raise cli.UsageError(f"--which blind: the {rd.algo!r} run in {str(rd)!r} has no blind selection "
                              f"(its algorithm has no score for it); use --which last or oracle")
-    pos = _run_position(run_dir, runs, run)
-    d = run_dir / f"best_{which}"
-    ckpt = Checkpointer(d, keep=1)
-    step = ckpt.latest_step()
-    if step is None:
-        raise cli.UsageError(f"no '{which}' policy under {str(run_dir)!r} (the run has not evaluated yet)")
     sac = SAC(cfg, obs_size, action_size)
     like = {"actor": sac.init(jax.random.PRNGKey(0)).actor_params,
             **({} if algo is None else algo.rebuild(cfg, obs_size, action_size))}
-    if pos is None:
-        return sac, ckpt.restore(step, like), step
-    # a sweep keeps every run's selected model stacked, with the step each was selected at
-    like = jax.tree_util.tree_map(lambda x: jnp.zeros((len(runs), *x.shape), x.dtype), like)
-    got = ckpt.restore(step, {**like, "env_steps": jnp.zeros(len(runs), jnp.int32)})
-    step = int(got.pop("env_steps")[pos])
-    if step < 0:
-        raise cli.UsageError(f"no '{which}' policy for run {run} under {str(run_dir)!r} (it has not been "
-                             f"selected yet)")
-    return sac, jax.tree_util.tree_map(lambda x: x[pos], got), step
-
-
-def _run_position(run_dir: Path, runs, run):
-    """Where run id `run` sits along a sweep's run axis (None for a single run)."""
-    if runs is None:
-        if run is not None:
-            raise cli.UsageError(f"--run {run}: {str(run_dir)!r} holds a single run; drop --run")
-        return None
-    ids = [r["run"] for r in runs]
-    if run is None or run not in ids:
-        got = "" if run is None else f"--run {run}: no such run; "
-        raise cli.UsageError(f"{got}{str(run_dir)!r} holds the runs {ids[0]}..{ids[-1]} of a --seeds/--sweep "
-                             f"program; choose one with --run I (the `seed` of its metrics rows)")
-    return ids.index(run)
+    params, step = rd.selected(which, like, run)
+    return sac, params, step
 
 
 def _protocols(flag, cfg) -> tuple[str, ...]:
@@ -104,21 +70,6 @@ def _protocols(flag, cfg) -> tuple[str, ...]:
     except (ProtocolError, ValueError) as e:
         raise cli.UsageError(f"--protocols {flag!r}: {e}") from None
     return specs
-
-
-def run_config(cfg, run_dir: Path, run):
-    """The config of run `run` of a sweep (its seed and swept value); `cfg` for a single run."""
-    saved = json.loads((run_dir / "config.json").read_text())
-    if run is None or "runs" not in saved:
-        return cfg
-    entry = next((r for r in saved["runs"] if r["run"] == run), None)
-    if entry is None:
-        return cfg  # load_selected names the problem
-    change = {"seed": entry["seed"]}
-    if saved.get("sweep") is not None:
-        field, v = saved["sweep"]["field"], entry["value"]
-        change[field] = tuple(v) if isinstance(v, list) else v
-    return dataclasses.replace(cfg, **change)
 
 
 def main(argv=None) -> int:
@@ -145,12 +96,13 @@ def main(argv=None) -> int:
 def _main(args) -> int:
     if args.episodes <= 0:
         raise cli.UsageError("--episodes must be a positive integer")
-    cfg, run = cli.resume_config(args.run_dir)
+    rd = RunDir(args.run_dir)
+    cfg, run = rd.config(flag="evaluate"), rd.path
     env = task_env(cfg)
     b = BatchedEnv(env, 1, cfg.episode_length)
-    sac, params, step = load_selected(run, args.which, cfg, b.obs_size, b.action_size, args.run)
-    cfg = run_config(cfg, run, args.run)  # a sweep's run: its own seed and swept value
-    algo = run_algorithm(run)
+    sac, params, step = load_selected(rd, args.which, cfg, b.obs_size, b.action_size, args.run)
+    cfg = rd.run_config(cfg, args.run)  # a program's run: its own seed and swept value
+    algo = run_algorithm(rd)
     score_fn, score_params, expert_score = None, None, None
     if algo is not None and algo.scorer is not None:   # the relative reward of blind selection
         demo_next = jnp.asarray(demos.load_for(cfg)[1].next_obs)

@@ -16,11 +16,9 @@ import numpy as np
 
 from tdil_jax.run import cli, loop, results
 from tdil_jax import demos
-from tdil_jax.io.checkpoint import Checkpointer
-from tdil_jax.io import write_json
 from tdil_jax.envs import env_kwargs
 from tdil_jax.agent.rollout import collect_episodes
-from tdil_jax.run.rundir import package_versions, xla_flags
+from tdil_jax.run.rundir import RunDir, package_versions, xla_flags
 from tdil_jax.agent.trainer import make_sac_trainer
 
 
@@ -55,7 +53,8 @@ def main(argv=None) -> int:
 def _main(args) -> int:
     if args.resume:
         cli.refuse_config_flags_with_resume(args)
-        cfg, out = cli.resume_config(args.resume, args.steps, expect_algo=("sac-expert",))
+        rd = RunDir(args.resume)
+        cfg, out = rd.config(args.steps, expect_algo=("sac-expert",)), rd.path
     else:
         cfg = cli.config_from_args(args)
         out = Path(args.out or f"runs/{cfg.env}-expert-seed{cfg.seed}")
@@ -70,23 +69,26 @@ def _main(args) -> int:
           f"{cfg.updates_per_iteration} updates/iteration -> {out}", file=sys.stderr)
     res = loop.run(trainer, out, resume=bool(args.resume), quiet=args.quiet,
                    run_info={"algo": "sac-expert", "env_kwargs": env_kwargs(cfg.env)}, deadline_s=deadline_s)
-    sel = results.summary_returns(res.selection)
-    summary = {"env": cfg.env, "env_steps": int(res.state.env_steps), "wall_clock_s": res.wall_clock_s,
-               "final_eval_return": sel["last_return"], "best_eval_return": sel["oracle_return"],
-               "best_env_steps": sel["oracle_env_steps"], "device": str(jax.devices()[0].device_kind),
-               "preset": cfg.preset, "config": cfg.to_dict()}
-    if "last_success_rate" in sel:  # envs with a success signal (door)
-        summary.update(final_eval_success_rate=sel["last_success_rate"],
+    devs = jax.local_devices()
+    rep = results.report({"env": cfg.env, "algo": "sac-expert", "demo_return": None, "env_steps": int(res.state.env_steps),
+                          "wall_clock_s": res.wall_clock_s, "compile_s": res.compile_s,
+                          "device_kind": str(devs[0].device_kind), "preset": cfg.preset, "config": cfg.to_dict()},
+                         [{"run": None, "seed": cfg.seed, "value": None}], [res.selection], None)
+    RunDir(out).write_report(rep)
+    (sel,) = rep["runs"]
+    summary = {"env_steps": rep["env_steps"], "final_eval_return": sel["final_return"],
+               "best_eval_return": sel["oracle_return"], "best_env_steps": sel["oracle_env_steps"],
+               "device": rep["device_kind"]}
+    if "final_success_rate" in sel:  # envs with a success signal (door)
+        summary.update(final_eval_success_rate=sel["final_success_rate"],
                        best_eval_success_rate=sel["oracle_success_rate"])
-    write_json(out / "summary.json", summary)
     succ = ("" if "final_eval_success_rate" not in summary
             else f", success rate {summary['final_eval_success_rate']:.2f}")
     print(f"expert: final eval return {summary['final_eval_return']:.1f}{succ} after "
           f"{summary['env_steps']:,} env steps ({res.wall_clock_s:.0f} s)", file=sys.stderr)
     if args.collect:
         # the demo comes from the best-evaluated policy of the run, not necessarily the last
-        params = Checkpointer(out / "best_oracle", keep=1).restore(
-            None, trainer.selected(res.state))["actor"]
+        params = RunDir(out).selected("oracle", trainer.selected(res.state))[0]["actor"]
         episodes = collect_demos(trainer, params, args.collect, cfg.seed)
         meta = {"env": cfg.env, "env_kwargs": env_kwargs(cfg.env), "episode_length": cfg.episode_length,
                 "expert_algo": "sac (tdil_jax.expert)", "expert_env_steps": summary["best_env_steps"],

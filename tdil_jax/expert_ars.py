@@ -15,7 +15,6 @@ from the best-evaluated policy, rolled out in the same MJX env the product train
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 import time
@@ -26,14 +25,13 @@ import numpy as np
 
 from tdil_jax.run import cli
 from tdil_jax.experts.ars import ARS, ARS_PRESETS, ARSConfig, act
-from tdil_jax.io.checkpoint import Checkpointer
 from tdil_jax.envs import env_kwargs, make_env
 from tdil_jax.expert import save_demo
-from tdil_jax.io import write_json
-from tdil_jax.io.logger import MetricsLogger, Progress, read_jsonl
+from tdil_jax.io.logger import MetricsLogger, Progress
 from tdil_jax.io.plots import plot_curves
 from tdil_jax.agent.rollout import collect_episodes
-from tdil_jax.run.rundir import package_versions, xla_flags
+from tdil_jax.run.results import REPORT_VERSION
+from tdil_jax.run.rundir import RunDir, package_versions, xla_flags
 from tdil_jax.config.validation import ConfigError
 
 ALGO = "ars-expert"
@@ -101,28 +99,20 @@ def main(argv=None) -> int:
 
 def _saved_config(run: Path, flag: str) -> dict:
     """The config values of the ARS run in `run`."""
-    f = run / "config.json"
-    if not f.is_file() or not (run / "checkpoints").is_dir():
-        raise cli.UsageError(f"{flag} {str(run)!r}: not an ARS run directory (no config.json and checkpoints/)")
-    try:
-        saved = json.loads(f.read_text())
-        values = dict(saved["config"])
-    except (ValueError, KeyError, TypeError):
-        raise cli.UsageError(f"{flag} {str(run)!r}: config.json is unreadable; the run cannot be continued") from None
+    rd = RunDir(run)
+    saved = rd.saved(flag, kind="an ARS run directory")
     if saved.get("algo") != ALGO:
         raise cli.UsageError(f"{flag} {str(run)!r}: made by {saved.get('algo')!r}, not by this command")
-    return values
+    return dict(saved["config"])
 
 
 def _wall_clock(run: Path, iteration: int) -> float:
     """Seconds the run had spent when it reached `iteration`: that row's `time_s` (a session that
-    was killed wrote no summary.json), else summary.json's total."""
-    rows = [r for r in read_jsonl(run / "metrics.jsonl") if r.get("iteration") == iteration] \
-        if (run / "metrics.jsonl").is_file() else []
-    if rows:
-        return float(rows[-1]["time_s"])
-    f = run / "summary.json"
-    return float(json.loads(f.read_text()).get("wall_clock_s", 0.0)) if f.is_file() else 0.0
+    was killed wrote no report), else the report's total."""
+    rd = RunDir(run)
+    if any(r.get("iteration") == iteration for r in rd.metrics()):
+        return rd.elapsed_at(iteration, key="iteration")
+    return float(rd.report().get("wall_clock_s", 0.0)) if rd.has_report() else 0.0
 
 
 def _main(args, argv) -> int:
@@ -153,16 +143,16 @@ def _main(args, argv) -> int:
     obs_size = int(jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
     ars = ARS(env, cfg, obs_size, env.action_size, train_env)
     k_train, k_eval = jax.random.split(jax.random.PRNGKey(cfg.seed))
-    ckpt = Checkpointer(out / "checkpoints", keep=2)
+    rd = RunDir(out)
+    ckpt = rd.checkpointer(keep=2)
     state = ars.init(k_train)
     done_s = 0.0
-    header = {"algo": ALGO, "config": cfg.to_dict(), "versions": package_versions(),
-              "command": " ".join(["python -m tdil_jax.expert_ars", *(argv or sys.argv[1:])])}
+    header = {"algo": ALGO, "command": " ".join(["python -m tdil_jax.expert_ars", *(argv or sys.argv[1:])])}
     if args.resume:
         state = ckpt.restore(None, state)
         done_s = _wall_clock(out, int(state.iteration))
     elif parent:
-        source = Checkpointer(parent / "checkpoints", keep=2)
+        source = RunDir(parent).checkpointer(keep=2)
         state = source.restore(None, state)
         source.close()
         done_s = _wall_clock(parent, int(state.iteration))
@@ -171,12 +161,11 @@ def _main(args, argv) -> int:
             if (parent / name).is_file():
                 shutil.copyfile(parent / name, out / name)
         ckpt.save(int(state.iteration), state)
-        write_json(out / "config.json", {**header, "forked_from": {
+        rd.write_config(cfg.to_dict(), **header, forked_from={
             "run": str(parent), "iteration": int(state.iteration), "wall_clock_s": done_s,
-            "config": parent_values}})
+            "config": parent_values})
     else:
-        out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "config.json", header)
+        rd.write_config(cfg.to_dict(), **header)
     it0 = int(state.iteration)
     print(f"expert_ars: ARS on {cfg.env}, iterations {it0} -> {cfg.iterations}, {2 * cfg.num_directions} "
           f"episodes of {cfg.episode_length} steps each -> {out}", file=sys.stderr)
@@ -210,9 +199,11 @@ def _main(args, argv) -> int:
     summary = {"env": cfg.env, "algo": ALGO, "iterations": int(state.iteration),
                "env_steps": float(state.env_steps), "wall_clock_s": wall,
                "best_eval_return": float(state.best_return), "final_eval_return": row.get("eval/return"),
-               "device": str(jax.devices()[0].device_kind), "config": cfg.to_dict()}
-    write_json(out / "summary.json", summary)
-    plot_curves(read_jsonl(out / "metrics.jsonl"), out / "learning_curve.png",
+               "device": str(jax.devices()[0].device_kind), "config": cfg.to_dict(),
+               "runs": [{"run": None, "seed": cfg.seed, "final_return": row.get("eval/return"),
+                         "oracle_return": float(state.best_return)}]}
+    rd.write_report({"report_version": REPORT_VERSION, **summary})
+    plot_curves(rd.metrics(), out / "learning_curve.png",
                 ys=("eval/return", "train/return"), title=f"ARS expert, {cfg.env}")
     print(f"expert_ars: best eval return {summary['best_eval_return']:.1f} after {int(state.iteration)} "
           f"iterations, {summary['env_steps']:,.0f} env steps ({wall:.0f} s)", file=sys.stderr)

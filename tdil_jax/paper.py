@@ -105,7 +105,9 @@ def _signature(argv: Sequence[str]) -> list[str]:
 
 def _finished(run_dir: Path) -> Optional[list[str]]:
     f = run_dir / "paper.json"
-    if (run_dir / "results.json").is_file() and f.is_file():
+    from tdil_jax.run.rundir import RunDir
+
+    if RunDir(run_dir).has_report() and f.is_file():
         return json.loads(f.read_text())["argv"]
     return None
 

@@ -2,16 +2,16 @@
 
     python -m tdil_jax.report runs/paper/main          # -> runs/paper/main/table.md, curves_<env>.png
 
-Reads OUT/<table>/<env>/<program>/results.json (and metrics.jsonl) of each program of
+Reads OUT/<table>/<env>/<program>/report.json (and metrics.jsonl) of each program of
 `tdil_jax.paper.TABLES[<table>]` (a directory of another name: one column per program and
 swept value found). A program run in parts, e.g. `--seeds 2` and later `--seed 2 --seeds 1`,
-is one column when its folder holds the parts as subfolders (<program>/<part>/results.json):
+is one column when its folder holds the parts as subfolders (<program>/<part>/report.json):
 their seeds join, and parts of different settings, lengths or demos, or a seed twice, are
 refused. A cell is the mean ± std over the seeds of a column of the return
 normalised by the demo's return (oracle selection, as the paper's tables; the blind table
 shows last, oracle, blind and the decrease ratio (blind − oracle) / oracle; the alpha table
 adds the transition discriminator's final accuracies on positives, easy and hard
-negatives). The std is over seeds (numpy's, ddof 0, as `results.json`). One PNG per env:
+negatives). The std is over seeds (numpy's, ddof 0, as report.json). One PNG per env:
 the normalised-return learning curve, one mean ± std band per column.
 """
 
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 from typing import Optional
@@ -27,7 +26,7 @@ from typing import Optional
 import numpy as np
 
 from tdil_jax.run import results
-from tdil_jax.io.logger import read_jsonl
+from tdil_jax.run.rundir import RunDir
 from tdil_jax.paper import TABLES, Column, Table
 
 ACC = (("p", "td/acc_pos"), ("en", "td/acc_easy"), ("hn", "td/acc_hard"))
@@ -35,7 +34,7 @@ ACC = (("p", "td/acc_pos"), ("en", "td/acc_easy"), ("hn", "td/acc_hard"))
 
 @dataclasses.dataclass
 class Cell:
-    """One column of one env: its runs (entries of results.json "runs"), their rows."""
+    """One column of one env: its runs (entries of report.json "runs"), their rows."""
     runs: list
     demo_return: float
     rows: list               # metrics.jsonl rows of these runs
@@ -74,21 +73,20 @@ _PART_FREE = ("seed", "total_env_steps", "reward_path")
 
 
 def _program_parts(run_dir: Path) -> list[Path]:
-    """The run directories of one program: itself, or its parts (subfolders with a results.json,
+    """The run directories of one program: itself, or its parts (subfolders with a report.json,
     e.g. `--seeds 2` and then `--seed 2 --seeds 1` of the same setting)."""
-    if (run_dir / "results.json").is_file():
+    if RunDir(run_dir).has_report():
         return [run_dir]
-    return sorted(p for p in run_dir.iterdir() if (p / "results.json").is_file()) if run_dir.is_dir() else []
+    return sorted(p for p in run_dir.iterdir() if RunDir(p).has_report()) if run_dir.is_dir() else []
 
 
 def _load_program(run_dir: Path, parts: list[Path]) -> tuple[dict, list]:
-    """(results.json, metrics rows) of a program, its parts joined: their runs renumbered after one
+    """(report.json, metrics rows) of a program, its parts joined: their runs renumbered after one
     another (rows' `seed` column likewise). The parts must be one setting (configs equal but for
     `_PART_FREE`), trained equally long, on one demo, with no seed twice."""
     res, rows, where = None, [], {}
     for part in parts:
-        r = json.loads((part / "results.json").read_text())
-        m = read_jsonl(part / "metrics.jsonl") if (part / "metrics.jsonl").is_file() else []
+        r, m = RunDir(part).report(), RunDir(part).metrics()
         if res is None:
             res, rows = r, m
         else:
@@ -165,7 +163,7 @@ def render(table_dir, name: Optional[str] = None, spec: Optional[Table] = None) 
     table_dir = Path(table_dir)
     cells = load_cells(table_dir) if table_dir.is_dir() else {}
     if not cells:
-        raise ReportError(f"{str(table_dir)!r} holds no finished runs (<env>/<program>/results.json); "
+        raise ReportError(f"{str(table_dir)!r} holds no finished runs (<env>/<program>/report.json); "
                           f"run launch/paper.sh first")
     spec = spec or table_spec(name or table_dir.name, cells)
     envs = sorted(cells)

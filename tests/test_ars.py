@@ -150,7 +150,7 @@ def test_cli_resumes_collects_and_refuses_bad_input(tmp_path, capsys):
     # the resume restarts from the checkpoint at iteration 4 (the last one): no row twice
     assert [r["iteration"] for r in rows] == [1, 2, 3, 4, 5, 6, 7]
     assert all("eval/return" in rows[i - 1] for i in (3, 4, 6, 7))
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "report.json").read_text())
     assert summary["iterations"] == 7 and (out / "learning_curve.png").is_file()
     d = demos.load(out / "demo_point.npz", num_demos=2, obs_size=2, action_size=2)
     assert d.num_episodes == 2 and np.all(d.episode_length == 50)
@@ -159,7 +159,7 @@ def test_cli_resumes_collects_and_refuses_bad_input(tmp_path, capsys):
     assert meta["xla_flags"] == os.environ.get("XLA_FLAGS", "")  # a replay is exact only under the same flags
     # a fork carries the parent's state, curve and clock into a new directory with new settings
     fork = tmp_path / "fork"
-    (out / "summary.json").unlink()  # as after a killed session: the clock comes from the rows
+    (out / "report.json").unlink()  # as after a killed session: the clock comes from the rows
     assert main(["--fork", str(out), "--out", str(fork), "--set", "step_size=0.2", "--iterations", "9",
                  "--quiet"]) == 0
     cfg = json.loads((fork / "config.json").read_text())

@@ -141,9 +141,10 @@ def test_cli_smoke(algo, tmp_path, point_demo_path, capsys):
     rc = main(["--env", "point", "--algo", algo, "--quiet", "--demo", str(point_demo_path),
                "--out", str(out), "--steps", "528", *tiny_cli()])
     assert rc == 0, capsys.readouterr().err
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["algo"] == algo and summary["variant"] == algo and summary["blind_return"] is None
-    assert np.isfinite(summary["last_return"]) and (out / "best_oracle").is_dir()
+    summary = json.loads((out / "report.json").read_text())
+    (r,) = summary["runs"]
+    assert summary["algo"] == algo and summary["variant"] == algo and r["blind_return"] is None
+    assert np.isfinite(r["final_return"]) and (out / "best_oracle").is_dir()
     assert json.loads((out / "config.json").read_text())["algo"] == algo
 
 

@@ -6,7 +6,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import jax
 import numpy as np
 import pytest
 
@@ -49,7 +48,7 @@ def test_selection_and_summary(runs):
     sel = json.loads((straight / "selection.json").read_text())
     assert sel["oracle"]["env_steps"] == max(evals, key=lambda r: r["eval/return"])["env_steps"]
     assert sel["blind"]["env_steps"] == max(evals, key=lambda r: r["eval/relative_reward"])["env_steps"]
-    s = json.loads((straight / "summary.json").read_text())
+    (s,) = json.loads((straight / "report.json").read_text())["runs"]
     assert s["blind_decrease_ratio"] == pytest.approx((s["blind_return"] - s["oracle_return"])
                                                       / abs(s["oracle_return"]))
     for which in ("oracle", "blind", "last"):

@@ -7,7 +7,6 @@ import sys
 import time
 
 import numpy as np
-import pytest
 
 from tdil_jax.run import cpu_note
 from tdil_jax.config import make_config

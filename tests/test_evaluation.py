@@ -8,9 +8,9 @@ import numpy as np
 
 from tdil_jax.envs import probe
 from tdil_jax.run.metrics import SUCCESS_KEY, eval_row
-from tdil_jax.run.results import summary_returns
+from tdil_jax.run.results import run_entry
 from tdil_jax.agent.rollout import make_evaluator
-from tdil_jax.run.rundir import update_selection
+from tdil_jax.run.results import update_selection
 
 GOAL = jnp.asarray(probe.PointMass.goal)
 
@@ -74,12 +74,12 @@ def test_success_rate_is_logged_selected_and_summarised():
         row = {"env_steps": 100 * (i + 1), **eval_row(ev)}
         kinds = update_selection(selection, row)
     assert row[SUCCESS_KEY] == 0.0 and kinds == ["last"]   # no score: never a blind model
-    s = summary_returns(selection)
-    assert (s["last_return"], s["last_success_rate"]) == (2.0, 0.0)
+    s = run_entry(selection, None)
+    assert (s["final_return"], s["final_success_rate"]) == (2.0, 0.0)
     assert (s["oracle_return"], s["oracle_success_rate"], s["oracle_env_steps"]) == (4.0, 1.0, 200)
     assert s["blind_success_rate"] is None
     # an env without success: no success keys anywhere
     row = {"env_steps": 1, **eval_row({"return": np.ones(2), "length": np.ones(2)})}
     selection = {}
     assert update_selection(selection, row) == ["oracle", "last"]
-    assert SUCCESS_KEY not in row and not any("success" in k for k in summary_returns(selection))
+    assert SUCCESS_KEY not in row and not any("success" in k for k in run_entry(selection, None))

@@ -24,7 +24,7 @@ def test_expert_trains_resumes_and_collects(tmp_path):
     assert main(ARGS + ["--steps", "528", "--out", str(out), "--time-limit", "0.001"]) == 0
     first = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
     assert first[-1]["env_steps"] == 328 and "eval/return" in first[-1]
-    assert json.loads((out / "summary.json").read_text())["env_steps"] == 328
+    assert json.loads((out / "report.json").read_text())["env_steps"] == 328
     carried = tmp_path / "carried"   # resumed below (_carried_resumes)
     assert carry_run([str(out), str(carried)]) == 0
     # as if the first segment had trained for 1000 s: time_s goes on from there after a resume
@@ -34,7 +34,7 @@ def test_expert_trains_resumes_and_collects(tmp_path):
     rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["env_steps"] == 928 and rows[-1]["grad_steps"] == 800
     assert all(r["time_s"] > first[-1]["time_s"] + 1000 for r in rows[len(first):])
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "report.json").read_text())
     assert summary["wall_clock_s"] > first[-1]["time_s"] + 1000
     assert summary["preset"] == "default" and summary["config"]["total_env_steps"] == 928
     d = demos.load(out / "demo_point.npz", num_demos=3, obs_size=2, action_size=2)

@@ -60,7 +60,7 @@ def test_cycle_finder_finds_one():
 
 def test_no_import_cycle():
     graph = import_graph()
-    assert "tdil_jax.train" in graph and "tdil_jax.run.loop" in graph["tdil_jax.train"]
+    assert "tdil_jax.train" in graph and "tdil_jax.run.sweep" in graph["tdil_jax.train"]
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 

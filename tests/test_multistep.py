@@ -2,7 +2,6 @@
 replay buffer, the config, bit-exactness of k = {1} against one-step TDIL, and the
 multi-head trainer as one traced-once program with per-run weights."""
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -10,7 +9,6 @@ import numpy as np
 import pytest
 
 from tdil_jax.agent import buffer
-from tdil_jax import demos
 from tdil_jax.run import results, sweep_spec
 from tdil_jax.config import ConfigError, default_multistep_weights
 from tdil_jax.envs import BatchedEnv, make_env
@@ -246,7 +244,7 @@ def test_tuple_sweep_values_parse_validate_and_print():
                                                        "sweep/multistep_weights/1": 0.5}
     runs = [{"run": 0, "value": (1.0, 0.0)}, {"run": 1, "value": (0.5, 0.5)}]
     rows = [{"seed": r, "env_steps": 10, "eval/return": -1.0 - r, "eval/relative_reward": 0.5} for r in (0, 1)]
-    text = results.format_table(results.summarize(rows, runs, -1.0, field), field)
+    text = results.format_table(results.summarize(results.entries_from_rows(rows, runs, -1.0), field), field)
     assert "1/0" in text and "0.5/0.5" in text
 
 

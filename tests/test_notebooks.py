@@ -66,10 +66,10 @@ def test_readmes_link_notebook_with_colab_badge(name):
 # What each notebook must have written (relative to its working directory).
 ARTIFACTS = {
     "01_quickstart": ("runs/point-demo.npz", "runs/quickstart-point-*/learning_curve.png",
-                      "runs/quickstart-point-*/summary.json"),
+                      "runs/quickstart-point-*/report.json"),
     "02_gridworld": ("runs/gridworld-notebook/reward_maps.png", "runs/gridworld-notebook/policies.png",
                      "runs/gridworld-notebook/expert_proximity.png"),
-    "03_sweeps": ("runs/sweep-point-beta-*/results.json", "runs/sweep-point-beta-*/bands_normalized_return.png"),
+    "03_sweeps": ("runs/sweep-point-beta-*/report.json", "runs/sweep-point-beta-*/bands_normalized_return.png"),
 }
 
 
@@ -103,5 +103,5 @@ def test_notebook_executes_in_small_mode(name, tmp_path, monkeypatch):
     if name == "02_gridworld":
         assert re.search(r"all_pairs: D 0\.\d{4}", text)
     if name == "03_sweeps":
-        table = json.loads(next(work.glob("runs/sweep-point-beta-*/results.json")).read_text())["table"]
+        table = json.loads(next(work.glob("runs/sweep-point-beta-*/report.json")).read_text())["table"]
         assert [e["value"] for e in table] == [0.0, 0.9] and all(len(e["runs"]) == 2 for e in table)

@@ -28,8 +28,8 @@ def md_rows(text: str) -> list[list[str]]:
 
 
 def expected(run_dir: Path, key: str, value: float) -> str:
-    """mean ± std over the seeds of `value` of a results.json's per-run `key`."""
-    xs = [r[key] for r in json.loads((run_dir / "results.json").read_text())["runs"] if r["value"] == value]
+    """mean ± std over the seeds of `value` of a report.json's per-run `key`."""
+    xs = [r[key] for r in json.loads((run_dir / "report.json").read_text())["runs"] if r["value"] == value]
     assert len(xs) == 3 and all(x is not None for x in xs)
     return f"{np.mean(xs):.3f} ± {np.std(xs):.3f}"
 
@@ -77,7 +77,7 @@ def test_cli_seeds(cli_seeds, point_demo_path):
         assert mine[-1]["env_steps"] >= 208 and "eval/relative_reward" in mine[-1]
         assert mine[-1]["sweep/alpha_pos"] == pytest.approx((0.5, 0.67, 0.9, 0.99)[s // 3])
         assert any((out / f"run{s}" / "checkpoints").iterdir())
-    res = json.loads((out / "results.json").read_text())
+    res = json.loads((out / "report.json").read_text())
     assert res["num_runs"] == 12 and [e["value"] for e in res["table"]] == [0.5, 0.67, 0.9, 0.99]
     assert [r["seed"] for r in res["runs"]] == [4, 5, 6] * 4        # every value sees seeds 4, 5, 6
     assert res["preset"] == "default" and res["config"] == json.loads((out / "config.json").read_text())["config"]
@@ -129,7 +129,7 @@ def test_cli_seeds_run_i_is_the_single_run_with_seed_root_plus_i(cli_seeds, poin
 
 def test_report_alpha_table_matches_the_runs(paper_alpha):
     """Four variants (the alpha values) of one program: the returns table and the TD
-    accuracy table against the program's results.json and metrics.jsonl."""
+    accuracy table against the program's report.json and metrics.jsonl."""
     assert report.main([str(paper_alpha)]) == 0
     text = (paper_alpha / "table.md").read_text()
     returns, accs = text.split("Transition-discriminator accuracy")
@@ -137,7 +137,7 @@ def test_report_alpha_table_matches_the_runs(paper_alpha):
     assert rows[0] == ["env", *(f"α = {a:g}" for a in paper.ALPHAS)]
     assert len(rows) == 2 and rows[1][0] == "point"          # one env, four variants
     run_dir = paper_alpha / "point" / "alpha"
-    res = json.loads((run_dir / "results.json").read_text())
+    res = json.loads((run_dir / "report.json").read_text())
     for a, cell, entry in zip(paper.ALPHAS, rows[1][1:], res["table"]):
         t = entry["oracle_normalized"]                          # the program's own summary agrees
         assert cell == expected(run_dir, "oracle_normalized", a) == f"{t['mean']:.3f} ± {t['std']:.3f}"
@@ -160,7 +160,7 @@ def test_report_blind_main_and_generic_layouts(paper_alpha, tmp_path):
     assert rows[1][1:] == [expected(run_dir, k, 0.99) for k in
                            ("final_normalized", "oracle_normalized", "blind_normalized", "blind_decrease_ratio")]
     main = md_rows(report.render(paper_alpha, "main"))   # no main programs here: dashes, the demo return
-    demo = json.loads((run_dir / "results.json").read_text())["demo_return"]
+    demo = json.loads((run_dir / "report.json").read_text())["demo_return"]
     assert main[1] == ["point", "–", "–", f"{demo:.0f}"]
     mine = tmp_path / "mine"                             # an unknown table: one column per program and value
     shutil.copytree(paper_alpha, mine, symlinks=True)

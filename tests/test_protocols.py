@@ -1,5 +1,5 @@
 """Robust evaluation (tdil_jax.envs.protocols): perturbed protocols beside the nominal evaluation,
-from the same reset keys, through eval rows, summary.json, the sweep table, evaluate and report."""
+from the same reset keys, through eval rows, report.json, the sweep table, evaluate and report."""
 
 import json
 
@@ -84,21 +84,22 @@ def test_protocols_leave_the_nominal_episodes_alone_and_share_their_resets(point
 
 
 def test_results_table_and_report_have_a_column_per_protocol(tmp_path):
-    """The sweep's table (and results.json's runs) and the report's robust table, from eval rows."""
+    """The program's table (and report.json's runs) and the paper report's robust table, from eval rows."""
     def rows(run, base):
         return [{"seed": run, "env_steps": s, "eval/return": base + s, "eval/relative_reward": 0.5,
                  "eval/random_start_20/return": (base + s) / 2, "eval/reset_noise_0.05/return": base}
                 for s in (10, 20)]
     runs = [{"run": i, "seed": i, "seed_index": i, "value": None} for i in range(2)]
     ev = rows(0, 100.0) + rows(1, 200.0)
-    table = results.summarize(ev, runs, 100.0, None)
+    entries = results.entries_from_rows(ev, runs, 100.0)
+    table = results.summarize(entries, None)
     rs = table[0]["robust"]["random_start_20"]["final_normalized"]
     assert rs["mean"] == pytest.approx(np.mean([(120 / 2) / 100, (220 / 2) / 100]))
     text = results.format_table(table, None)
     assert "random_start_20" in text.splitlines()[0] and "reset_noise_0.05" in text.splitlines()[0]
     d = tmp_path / "mine" / "point" / "prog"
     d.mkdir(parents=True)
-    (d / "results.json").write_text(json.dumps({"runs": runs, "demo_return": 100.0, "env_steps": 20, "seeds": 2,
+    (d / "report.json").write_text(json.dumps({"runs": entries, "demo_return": 100.0, "env_steps": 20, "seeds": 2,
                                                 "preset": "default"}))
     (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in ev))
     md = report.render(tmp_path / "mine")
@@ -118,7 +119,7 @@ def test_results_table_and_report_have_a_column_per_protocol(tmp_path):
 
 
 def test_cli_run_summary_evaluate_and_refusals(tmp_path, point_demo_path, capsys):
-    """A run's summary.json holds each protocol's return of the selected models; evaluate runs
+    """A run's report.json holds each protocol's return of the selected models; evaluate runs
     the run's protocols by default, others with --protocols, none with 'none'; a bad protocol is
     one line and exit 2. The run is multi-step, so `evaluate --which blind` also shows that
     evaluate rebuilds its K-head discriminator through the training factory."""
@@ -129,12 +130,13 @@ def test_cli_run_summary_evaluate_and_refusals(tmp_path, point_demo_path, capsys
     # a multi-step run (a K-head D): evaluate must rebuild D as training did (issue 31)
     assert train.main([*head, "--out", str(out), *tiny_cli(eval_protocols="random_start:3,reset_noise:0.2",
                                                            multistep_ks="1,2")]) == 0
-    s = json.loads((out / "summary.json").read_text())
-    assert set(s["robust"]) == {"random_start_3", "reset_noise_0.2"}
+    s = json.loads((out / "report.json").read_text())
+    (entry,) = s["runs"]
+    assert set(entry["robust"]) == {"random_start_3", "reset_noise_0.2"}
     rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
     last = [r for r in rows if "eval/return" in r][-1]
-    assert s["robust"]["random_start_3"]["last_return"] == last["eval/random_start_3/return"]
-    assert s["robust"]["random_start_3"]["last_normalized"] == pytest.approx(
+    assert entry["robust"]["random_start_3"]["final_return"] == last["eval/random_start_3/return"]
+    assert entry["robust"]["random_start_3"]["final_normalized"] == pytest.approx(
         last["eval/random_start_3/return"] / s["demo_return"])
     res = tmp_path / "ev.json"
     assert evaluate.main([str(out), "--episodes", "2", "--which", "blind", "--json", str(res)]) == 0

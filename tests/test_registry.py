@@ -66,7 +66,7 @@ def _rows(run_dir):
 
 
 def test_a_registered_learner_trains_resumes_and_evaluates(tmp_path, point_demo_path, capsys):
-    from tdil_jax.run import cli
+    from tdil_jax.run.rundir import RunDir
     from tdil_jax import evaluate, train
 
     with pytest.raises(ConfigError, match="unknown algorithm.*goal"):   # the registry is the list
@@ -80,15 +80,16 @@ def test_a_registered_learner_trains_resumes_and_evaluates(tmp_path, point_demo_
     assert len(_compiled) == 1   # the resumed run's config is the first run's
     assert [r["env_steps"] for r in _rows(run)] == [328, 528]
     assert all(np.isfinite(r["critic_loss"]) and r["eval/relative_reward"] > 0 for r in _rows(run))
-    summary = json.loads((run / "summary.json").read_text())
-    assert summary["algo"] == "goal" and summary["env_steps"] == 528 and summary["blind_return"] is not None
+    summary = json.loads((run / "report.json").read_text())
+    (entry,) = summary["runs"]
+    assert summary["algo"] == "goal" and summary["env_steps"] == 528 and entry["blind_return"] is not None
     assert (run / "learning_curve.png").is_file() and (run / "best_blind").is_dir()
 
     # evaluate rebuilds what the selected model keeps (its goal) and scores it blind
-    cfg, _ = cli.resume_config(str(run))
-    _, params, step = evaluate.load_selected(run, "blind", cfg, 2, 2)
+    cfg = RunDir(run).config()
+    _, params, step = evaluate.load_selected(RunDir(run), "blind", cfg, 2, 2)
     np.testing.assert_allclose(params["goal"], demos.load_for(cfg)[1].next_obs.mean(0), rtol=1e-6)
-    assert step == summary["blind_env_steps"]
+    assert step == entry["blind_env_steps"]
     out = tmp_path / "eval.json"
     assert evaluate.main([str(run), "--which", "blind", "--episodes", "2", "--json", str(out)]) == 0
     res = json.loads(out.read_text())

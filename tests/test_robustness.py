@@ -2,8 +2,6 @@
 before any compile and before anything is written; the NaN guard; fuzzing of config and demos."""
 
 import json
-import math
-import zipfile
 
 import numpy as np
 import pytest
@@ -240,7 +238,8 @@ def test_nan_guard_keeps_last_good_checkpoint(capsys, monkeypatch, tmp_path, poi
     ck = Checkpointer(out / "checkpoints", keep=None)
     assert ck.latest_step() == 328  # the NaN chunk was not checkpointed
     monkeypatch.undo()
-    cfg, _ = __import__("tdil_jax.run.cli", fromlist=["x"]).resume_config(str(out))
+    from tdil_jax.run.rundir import RunDir
+    cfg = RunDir(out).config()
     from tdil_jax import demos
     tr = make_tdil_trainer(cfg, demos.load(point_demo_path, cfg.num_demos, obs_size=2, action_size=2),
                            make_env("point"))

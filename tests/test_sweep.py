@@ -282,7 +282,8 @@ def test_results_from_rows():
             {"seed": 1, "env_steps": 1, "eval/return": 40.0, "eval/relative_reward": 0.1},
             {"seed": 1, "env_steps": 2, "eval/return": 50.0, "eval/relative_reward": 0.8}]
     runs = [{"run": 0, "value": 0.1}, {"run": 1, "value": 0.1}]
-    (e,) = results.summarize(rows, runs, 10.0, "beta")
+    runs = results.entries_from_rows(rows, runs, 10.0)
+    (e,) = results.summarize(runs, "beta")
     assert runs[0]["final_return"] == 20.0 and runs[0]["oracle_return"] == 30.0
     assert runs[0]["blind_return"] == 10.0 and runs[1]["blind_return"] == 50.0
     assert runs[0]["blind_decrease_ratio"] == pytest.approx(-2 / 3) and runs[1]["blind_decrease_ratio"] == 0.0
@@ -406,7 +407,6 @@ def test_sigkill_of_a_sweep_during_a_checkpoint_write_then_resume(batched, sweep
 
 def test_sweep_selects_each_runs_own_models(sweep_dirs, demo):
     """Each run's best-blind model is its own policy of the step its relative reward peaked."""
-    from tdil_jax.io.checkpoint import Checkpointer
 
     straight, _, _ = sweep_dirs
     sel = json.loads((straight / "selection.json").read_text())
@@ -447,10 +447,11 @@ def test_sweep_resume_from_the_command_line(sweep_dirs, point_demo_path, capsys)
     from tdil_jax.train import main
 
     _, killed, (_, _, res_k) = sweep_dirs
-    saved = json.loads((killed / "config.json").read_text())
-    assert sweep_spec.saved_sweep(saved) == (2, SWEEP)
+    from tdil_jax.run.rundir import RunDir
+
+    assert RunDir(killed).program() == (2, SWEEP)
     assert main(["--resume", str(killed), "--quiet"]) == 0
-    assert json.loads((killed / "results.json").read_text())["table"] == res_k["table"]
+    assert json.loads((killed / "report.json").read_text())["table"] == res_k["table"]
     assert "4 runs (2 seeds x alpha_pos=0.9,0.99)" in capsys.readouterr().err
 
 
@@ -459,7 +460,6 @@ def test_sweep_nan_guard_keeps_the_last_good_checkpoints(batched, demo, point_de
     before checkpointing it, naming the run; every run's chunk-1 checkpoint is intact."""
     import jax.numpy as jnp
 
-    from tdil_jax.run import loop
 
     cfg, bt = _sweep_program(batched, point_demo_path, checkpoint_every=40)
     calls = []

@@ -113,8 +113,9 @@ def test_cli_smoke(point_demo_path, tmp_path):
     assert (out / "learning_curve.png").stat().st_size > 1000
     assert (out / "metrics.csv").exists() and any((out / "tb").iterdir())
     assert len(list((out / "policies").iterdir())) >= 2
-    s = json.loads((out / "summary.json").read_text())
-    assert s["oracle_return"] >= s["last_return"] and s["demo_return"] < 0
+    s = json.loads((out / "report.json").read_text())
+    (r,) = s["runs"]
+    assert r["oracle_return"] >= r["final_return"] and s["demo_return"] < 0
     saved = json.loads((out / "config.json").read_text())["config"]   # the name and the full config
     assert s["preset"] == saved["preset"] == "default" and s["config"] == saved and saved["num_demos"] == 2
 

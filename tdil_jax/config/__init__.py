@@ -312,7 +312,7 @@ def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None,
 
 
 # the repository's configs/ folder (beside the package in a clone or an editable install)
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 
 
 def named_configs() -> list[str]:

@@ -85,6 +85,11 @@ def get(name: str) -> Algorithm:
     return _REGISTERED[name]
 
 
+def resumable_methods() -> tuple[str, ...]:
+    """The recorded `algo` of the runs `train --resume` may continue: every resumable algorithm's methods."""
+    return tuple(m for a in map(get, names()) if a.resumable for m in a.methods)
+
+
 def by_method(method: str) -> Optional[Algorithm]:
     """The algorithm whose runs are known as `method` (a run's recorded `algo`), or None (an expert)."""
     return next((a for a in map(get, names()) if method in a.methods), None)

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
-from tdil_jax.config import Config, ConfigError, load_yaml, make_config, named_configs, resolve_config
+from tdil_jax.config import Config, ConfigError, algorithms, load_yaml, make_config, named_configs, resolve_config
 
 
 class UsageError(ValueError):
@@ -185,28 +186,63 @@ def wants_debug(argv) -> bool:
     return "--debug" in (argv if argv is not None else sys.argv) or bool(os.environ.get("TDIL_DEBUG"))
 
 
-def resume_config(run_dir: str, steps: int | None = None, expect_algo=None):
-    """(Config, Path) of the run in `run_dir`, from its config.json; `steps` raises the total."""
-    import json
+@dataclasses.dataclass(frozen=True)
+class TrainJob:
+    """What `python -m tdil_jax.train` trains, from its arguments (`train_job`)."""
+    cfg: Config
+    out: Path
+    seeds: Optional[int]              # None: one run (the single-run layout)
+    sweep: Optional[tuple]            # (field, values) of --sweep
+    env_and_demo: tuple
+    resume: bool
+    deadline_s: Optional[float]
 
-    from tdil_jax.config import ConfigError, make_config
 
-    run = Path(run_dir)
-    f = run / "config.json"
-    if not f.is_file() or not ((run / "checkpoints").is_dir() or any(run.glob("run*/checkpoints"))):
-        raise UsageError(f"--resume {str(run)!r}: not a run directory (no config.json and checkpoints/); "
-                         f"pass the --out of an earlier run")
-    try:
-        saved = json.loads(f.read_text())
-        values = dict(saved["config"])
-    except (ValueError, KeyError, TypeError):
-        raise UsageError(f"--resume {str(run)!r}: config.json is unreadable; the run cannot be resumed") from None
-    if expect_algo is not None and saved.get("algo") not in expect_algo:
-        raise UsageError(f"--resume {str(run)!r}: made by {saved.get('algo')!r}, not by this command")
-    if steps is not None:
-        values["total_env_steps"] = steps
-    env = values.pop("env")
-    try:
-        return make_config(env, values), run
-    except ConfigError as e:
-        raise UsageError(f"--resume {str(run)!r}: its config no longer validates ({e})") from None
+def train_job(args, extra: dict) -> TrainJob:
+    """The train command's arguments, checked, as a job: the config (from --resume's run
+    directory, made by a resumable algorithm, or from the preset, --config, --set
+    and `extra`), the runs (--seeds, --sweep), the run directory (writable), the demo (loaded
+    and checked before anything is written or compiled); prints the one-line notes and the
+    header. Every refusal is a one-line error (main_guard)."""
+    from tdil_jax import demos
+    from tdil_jax.run import cpu_note, sweep_spec
+    from tdil_jax.run.results import format_value
+    from tdil_jax.run.rundir import RunDir
+
+    deadline_s = time_limit(args)   # a bad --time-limit is refused before anything is written
+    if getattr(args, "distributed", False):
+        import jax
+        try:
+            jax.distributed.initialize()  # before anything touches a device
+        except (ValueError, RuntimeError) as e:
+            raise UsageError(f"--distributed: jax.distributed.initialize() failed ({e}); launch "
+                             f"under a cluster manager (see launch/slurm_sweep.sh) or drop --distributed") from None
+    if args.resume:
+        refuse_config_flags_with_resume(args)
+        rd = RunDir(args.resume)
+        cfg, (seeds, parsed), out = rd.config(args.steps, expect_algo=algorithms.resumable_methods()), rd.program(), rd.path
+    else:
+        if args.seeds is not None and args.seeds < 1:
+            raise UsageError(f"--seeds {args.seeds}: must be at least 1")
+        cfg = config_from_args(args, extra)
+        seeds = args.seeds if args.seeds is not None or args.sweep is None else 1
+        parsed = None if args.sweep is None else sweep_spec.parse_sweep(args.sweep)  # refuse before compiling
+        kind = f"seed{cfg.seed}" if seeds is None else f"seeds{seeds}" + ("" if parsed is None else f"-{parsed[0]}")
+        out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-{kind}")
+    if parsed is not None:
+        cfg = sweep_spec.sweep_config(cfg, *parsed)
+    runs = f"{cfg.total_env_steps:,} env steps"
+    if seeds is not None:
+        n = seeds * (1 if parsed is None else len(parsed[1]))
+        values = "" if parsed is None else f" x {parsed[0]}=" + ",".join(format_value(v) for v in parsed[1])
+        runs = f"{n} runs ({seeds} seeds{values}) in one program, {cfg.total_env_steps:,} env steps each"
+    env_and_demo = demos.load_for(cfg)
+    check_writable(out)
+    if not args.resume:
+        print_cpu_preset_note(args, cfg)
+        cfg = cpu_note.choose_reward_path(cfg, env_and_demo[1], explicit_overrides(args, extra))
+    path = f", reward path {cfg.reward_path}" if algorithms.get(cfg.algo).reward_path else ""
+    print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {runs}, {cfg.num_envs} envs{path} -> {out}",
+          file=sys.stderr)
+    cpu_note.print_cpu_note(cfg, env_and_demo[1], resumed=bool(args.resume))
+    return TrainJob(cfg, out, seeds, parsed, env_and_demo, bool(args.resume), deadline_s)

@@ -12,6 +12,8 @@ the note says that instead); the progress bar's ETA, measured chunk by chunk, is
 
 from __future__ import annotations
 
+import dataclasses
+import sys
 import time
 
 import jax
@@ -154,3 +156,25 @@ def faster_reward_path(cfg: Config, obs_size: int, expert_next_obs, margin: floa
     rates = {p: measured_rates(dataclasses.replace(cfg, reward_path=p), obs_size, expert_next_obs)["pairs_per_s"]
              for p in ("split", "split_bf16")}
     return ("split_bf16" if rates["split_bf16"] >= margin * rates["split"] else "split"), rates
+
+
+def choose_reward_path(cfg: Config, demo, explicit: dict) -> Config:
+    """Under the CPU preset, TDIL's reward path measured on the spot: split_bf16 only where this
+    CPU's bf16 matmuls are faster (`faster_reward_path`), unless the command line chose one; one
+    line says which and why."""
+    if not cfg.preset.startswith("cpu") or not algorithms.get(cfg.algo).reward_path or "reward_path" in explicit:
+        return cfg
+    path, rates = faster_reward_path(cfg, demo.obs_size, demo.next_obs)
+    print(f"note: reward path {path} (measured here: split {rates['split'] / 1e6:.2f}, split_bf16 "
+          f"{rates['split_bf16'] / 1e6:.2f} M pairs/s; bf16 is used only where it is >= 10 % faster); "
+          f"--reward-path sets it", file=sys.stderr, flush=True)
+    return dataclasses.replace(cfg, reward_path=path)
+
+
+def print_cpu_note(cfg: Config, demo, resumed: bool = False) -> None:
+    """On a machine without an accelerator, one line: how long this run would take here, and
+    the flags of a short look."""
+    note = cpu_note(cfg, demo.obs_size, demo.action_size, demo.next_obs, cpu_preset=cfg.preset.startswith("cpu"),
+                    resumed=resumed)
+    if note:
+        print(note, file=sys.stderr, flush=True)

@@ -16,11 +16,11 @@ from typing import Any, Optional
 import jax
 import numpy as np
 
-from tdil_jax.io import write_json
-from tdil_jax.io.logger import MetricsLogger, Progress, read_jsonl
+from tdil_jax.io.logger import MetricsLogger, Progress
 from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.io.plots import plot_curves
-from tdil_jax.run.rundir import FORMAT_VERSION, Checkpoints, Selection, package_versions
+from tdil_jax.run.rundir import RunDir
+from tdil_jax.run.saved import Checkpoints
 from tdil_jax.run.runs import Runs, one_run
 
 EVAL_PROGRESS = (("ret", "eval/return"), ("succ", SUCCESS_KEY), ("rel", BLIND_KEY))  # on the bar after an eval
@@ -56,20 +56,20 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     cfg, out = runs.trainer.cfg, Path(out_dir)
     t_process = t_start = time.time()  # the deadline counts this process; time_s the whole run
     out.mkdir(parents=True, exist_ok=True)
-    ckpts = Checkpoints(out, runs, resume)
+    rd = RunDir(out)
+    ckpts = rd.checkpoints(runs, resume)
     start = ckpts.resume_step() if resume else None
     if start is None:
-        write_json(out / "config.json", {"format_version": FORMAT_VERSION, "config": cfg.to_dict(),
-                                         "versions": package_versions(), **(run_info or {})})
+        rd.write_config(cfg.to_dict(), **(run_info or {}))
         state = jax.block_until_ready(runs.prefill(runs.init()))
     else:
         state = ckpts.restore(start)
-        t_start -= _elapsed_at(out, start)  # time_s and wall_clock_s go on from the earlier segments
-    selection = Selection(out, runs, state, resumed_at=start)
-    logger, history, compile_s = MetricsLogger(out, keep_until=start), [], 0.0
+        t_start -= rd.elapsed_at(start)  # time_s and wall_clock_s go on from the earlier segments
+    selection = rd.selection(runs, state, resumed_at=start)
     steps = last_ckpt = int(runs.take(state.env_steps, 0))
     chunk0, evals_every = _chunks_done(cfg, steps), cfg.eval_every // cfg.chunk_env_steps
     total = cfg.warmup_iterations * cfg.num_envs + cfg.num_chunks * cfg.chunk_env_steps
+    logger, history, compile_s = MetricsLogger(out, keep_until=start), [], 0.0
     try:
         with Progress(total, quiet=quiet) as bar:
             bar.update(steps)
@@ -99,7 +99,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
                     selection.checkpointed(steps, ckpts.oldest_kept(steps))
                     ckpts.save(steps, state)
                     last_ckpt = steps
-                bar.update(steps, **{label: _mean(rows, k) for label, k in shown if k in rows[0]})
+                bar.update(steps, **{label: float(np.mean([r[k] for r in rows])) for label, k in shown if k in rows[0]})
                 if last:
                     break
     finally:
@@ -111,18 +111,6 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
                      compile_s=compile_s, selection=selection.saved)
 
 
-def _elapsed_at(out: Path, steps: int) -> float:
-    """time_s of the last metrics row at or before `steps` (the checkpoint a resume starts
-    from): the training time of the earlier segments; 0 without one."""
-    path = out / "metrics.jsonl"
-    rows = [r for r in (read_jsonl(path) if path.is_file() else []) if r.get("env_steps", steps + 1) <= steps]
-    return float(rows[-1].get("time_s", 0.0)) if rows else 0.0
-
-
-def _mean(rows: list[dict], key: str) -> float:
-    return rows[0][key] if len(rows) == 1 else float(np.mean([r[key] for r in rows]))
-
-
 def _write_rows(logger, steps: int, rows: list[dict], runs: Runs) -> None:
     for row, run_id in zip(rows, runs.ids):
         logger.write(steps, row, seed=run_id)
@@ -130,8 +118,7 @@ def _write_rows(logger, steps: int, rows: list[dict], runs: Runs) -> None:
 
 def _plot(out: Path, runs: Runs, plot_keys, title: str, references) -> None:
     """learning_curve.png from metrics.jsonl (a sweep's runs labelled and banded by their value)."""
-    rows = [r for r in (read_jsonl(out / "metrics.jsonl") if (out / "metrics.jsonl").is_file() else [])
-            if "eval/return" in r]
+    rows = [r for r in RunDir(out).metrics() if "eval/return" in r]
     if not rows:
         return
     group = None

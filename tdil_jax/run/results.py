@@ -1,6 +1,8 @@
-"""What a run or a sweep reports at the end: the selected models' returns, the blind-selection
-decrease ratio, returns normalised by the demo's, mean ± std over seeds, and the table
-printed for a `--seeds/--sweep` program (train, sweep and report all read them from here)."""
+"""The end-of-run report, computed one way for one run and for R runs (train, sweep, expert,
+report and evaluate read it from here): each run's selected models (`update_selection`, the
+same bookkeeping the loop keeps in selection.json) and their returns, the blind-selection
+decrease ratio, returns normalised by the demo's, mean ± std over seeds per sweep value, and
+the table printed at the end."""
 
 from __future__ import annotations
 
@@ -8,10 +10,43 @@ from typing import Any, Optional
 
 import numpy as np
 
-from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY
 from tdil_jax.envs.protocols import metric_names as protocol_names
+from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY
 
-SELECTED = ("last", "oracle", "blind")   # the selected models of a run, in the order they are reported
+KINDS = ("oracle", "blind", "last")      # the selected models, as selection.json and best_*/ name them
+SELECTED = ("final", "oracle", "blind")  # the same in the report's order and names (final = last)
+REPORT_VERSION = 1
+
+
+def update_selection(selection: dict, row: dict) -> list[str]:
+    """Records this evaluation in `selection`; returns the kinds (`KINDS`) whose model it now is:
+    best ground-truth return (oracle), best relative reward (blind), and always the last."""
+    kinds = []
+    for kind, key in (("oracle", "eval/return"), ("blind", BLIND_KEY)):
+        v = row.get(key)
+        if v is None or not np.isfinite(v):
+            continue
+        if kind not in selection or v > selection[kind]["value"]:   # the first maximum wins
+            selection[kind] = {"value": v, "env_steps": row["env_steps"], **_scores(row)}
+            kinds.append(kind)
+    selection["last"] = {"env_steps": row["env_steps"], **_scores(row)}
+    return [*kinds, "last"]
+
+
+def _scores(row: dict) -> dict:
+    """What a selected model is remembered by: its return, its success rate where there is one,
+    and the same under each perturbed evaluation protocol."""
+    keys = ("eval/return", SUCCESS_KEY, *(f"eval/{n}/{m}" for n in protocol_names(row) for m in ("return", "success_rate")))
+    return {k: row[k] for k in keys if k in row}
+
+
+def selection_of(rows: list[dict]) -> dict:
+    """The selection a run's evaluation rows (in order) give, as the loop builds it."""
+    selection: dict = {}
+    for r in rows:
+        if "eval/return" in r:
+            update_selection(selection, r)
+    return selection
 
 
 def decrease_ratio(blind, oracle):
@@ -19,69 +54,52 @@ def decrease_ratio(blind, oracle):
     return None if oracle in (None, 0) or blind is None else (blind - oracle) / abs(oracle)
 
 
-def normalized(v, demo_return: float):
-    """A return over the demo's mean return (None stays None)."""
-    return None if v is None else v / demo_return
+def normalized(v, demo_return: Optional[float]):
+    """A return over the demo's mean return (None without a return or a demo)."""
+    return None if v is None or demo_return is None else v / demo_return
 
 
-def summary_returns(selection: dict) -> dict:
-    """Last / oracle / blind returns of a run's selection (`selection.json`) and the blind-selection
-    decrease ratio; for envs with a success signal also those models' success rates
-    (`*_success_rate`); under each perturbed protocol the same models' returns (`robust`)."""
-    def of(kind, key):
-        return selection.get(kind, {}).get(key)
-
-    out = {"last_return": of("last", "eval/return"), "oracle_return": of("oracle", "eval/return"),
-           "blind_return": of("blind", "eval/return"),
-           "oracle_env_steps": of("oracle", "env_steps"), "blind_env_steps": of("blind", "env_steps")}
+def run_entry(selection: dict, demo_return: Optional[float]) -> dict:
+    """One run's line of the report, from its selection: the final (last), oracle- and
+    blind-selected models' returns, steps, normalised returns and success rates, the decrease
+    ratio, and under each perturbed protocol the same models' normalised returns (`robust`)."""
+    of = {k: selection.get(kind, {}) for k, kind in zip(SELECTED, ("last", "oracle", "blind"))}
+    out: dict[str, Any] = {}
+    for k, s in of.items():
+        out[f"{k}_return"] = s.get("eval/return")
+        out[f"{k}_env_steps"] = s.get("env_steps")
+        out[f"{k}_normalized"] = normalized(s.get("eval/return"), demo_return)
     out["blind_decrease_ratio"] = decrease_ratio(out["blind_return"], out["oracle_return"])
-    entries = [v for v in selection.values() if isinstance(v, dict)]
-    if any(SUCCESS_KEY in v for v in entries):
-        out.update({f"{k}_success_rate": of(k, SUCCESS_KEY) for k in SELECTED})
-    names = protocol_names(selection.get("last", {}))
-    if names:   # the selected models' returns under each perturbed protocol (selected nominally)
-        out["robust"] = {n: {f"{k}_return": of(k, f"eval/{n}/return") for k in SELECTED} for n in names}
-        for n in names:
-            if any(f"eval/{n}/success_rate" in v for v in entries):
-                out["robust"][n].update({f"{k}_success_rate": of(k, f"eval/{n}/success_rate") for k in SELECTED})
-    return out
-
-
-def normalize_summary(summary: dict, demo_return: float) -> dict:
-    """`summary_returns` with `*_normalized` beside each selected model's return (robust ones too)."""
-    for k in SELECTED:
-        summary[f"{k}_normalized"] = normalized(summary[f"{k}_return"], demo_return)
-        for r in summary.get("robust", {}).values():   # perturbed protocols (tdil_jax.envs.protocols)
-            r[f"{k}_normalized"] = normalized(r[f"{k}_return"], demo_return)
-    return summary
-
-
-def run_returns(rows: list[dict], demo_return: float, blind_key: str = BLIND_KEY) -> dict:
-    """Final, oracle-best and blind-best returns of one run's eval rows, and normalised ones."""
-    ev = [r for r in rows if "eval/return" in r]
-    if not ev:
-        return {}
-    final = ev[-1]["eval/return"]
-    oracle = max(r["eval/return"] for r in ev)
-    scored = [r for r in ev if r.get(blind_key) is not None and np.isfinite(r[blind_key])]
-    blind_row = max(scored, key=lambda r: r[blind_key]) if scored else None  # first max wins
-    blind = None if blind_row is None else blind_row["eval/return"]
-    out = {"final_return": final, "oracle_return": oracle, "blind_return": blind,
-           "blind_env_steps": None if blind_row is None else blind_row["env_steps"],
-           "blind_decrease_ratio": decrease_ratio(blind, oracle)}
-    for k in ("final", "oracle", "blind"):
-        out[f"{k}_normalized"] = normalized(out[f"{k}_return"], demo_return)
-    if SUCCESS_KEY in ev[-1]:  # envs with a success signal (door)
-        out["final_success_rate"] = ev[-1][SUCCESS_KEY]
-    oracle_row = max(ev, key=lambda r: r["eval/return"])   # first max wins, as above
-    rows_of = {"final": ev[-1], "oracle": oracle_row, "blind": blind_row}
+    if any(SUCCESS_KEY in s for s in of.values()):   # envs with a success signal (door)
+        out.update({f"{k}_success_rate": s.get(SUCCESS_KEY) for k, s in of.items()})
     robust = {}
-    for name in protocol_names(ev[-1]):   # the nominally selected models, perturbed
-        robust[name] = {f"{k}_normalized": None if r is None or f"eval/{name}/return" not in r
-                        else r[f"eval/{name}/return"] / demo_return for k, r in rows_of.items()}
+    for name in protocol_names(of["final"]):   # the nominally selected models, perturbed
+        robust[name] = {f"{k}_normalized": normalized(s.get(f"eval/{name}/return"), demo_return)
+                        for k, s in of.items()}
+        robust[name].update({f"{k}_return": s.get(f"eval/{name}/return") for k, s in of.items()})
+        if any(f"eval/{name}/success_rate" in s for s in of.values()):
+            robust[name].update({f"{k}_success_rate": s.get(f"eval/{name}/success_rate") for k, s in of.items()})
     if robust:
         out["robust"] = robust
     return out
+
+
+def entries_from_rows(rows: list[dict], runs: list[dict], demo_return: Optional[float]) -> list[dict]:
+    """Each run's report entry from metrics rows (`seed` = the run's id), selected as the loop selects."""
+    return [{**run, **run_entry(selection_of(sorted((r for r in rows if r.get("seed") == run["run"]),
+                                                     key=lambda r: r["env_steps"])), demo_return)} for run in runs]
+
+
+def report(info: dict, runs: list[dict], selections: list[dict], field: Optional[str]) -> dict:
+    """The end-of-run report (report.json): `info` (env, algo, demo_return, env_steps, wall
+    clock, device, preset, config, ...), each run's entry (`runs[i]`: its id, seed and swept
+    value, updated with `run_entry` of `selections[i]`) and the table over seeds per value."""
+    demo_return = info.get("demo_return")
+    entries = [{**run, **run_entry(sel, demo_return)} for run, sel in zip(runs, selections)]
+    table = summarize(entries, field)
+    return {"report_version": REPORT_VERSION, **info, "sweep_field": field, "num_runs": len(entries),
+            "normalized_by": "demo return", "blind_key": BLIND_KEY, "runs": entries, "table": table,
+            "table_text": format_table(table, field)}
 
 
 def mean_std(xs) -> dict:
@@ -92,30 +110,29 @@ def mean_std(xs) -> dict:
     return {"mean": float(np.mean(xs)), "std": float(np.std(xs)), "n": len(xs)}
 
 
-def summarize(rows: list[dict], runs: list[dict], demo_return: float, field: Optional[str]) -> list[dict]:
-    """One entry per sweep value: mean +- std over its seeds of the normalised returns."""
-    by_run: dict[int, list] = {}
-    for r in rows:
-        by_run.setdefault(r["seed"], []).append(r)
+def summarize(entries: list[dict], field: Optional[str]) -> list[dict]:
+    """One line per sweep value: mean +- std over its seeds of the runs' normalised returns."""
     groups: dict[Any, list] = {}
-    for run in runs:
-        res = run_returns(sorted(by_run.get(run["run"], []), key=lambda r: r["env_steps"]), demo_return)
-        run.update(res)
-        groups.setdefault(run["value"], []).append(run)
+    for run in entries:
+        groups.setdefault(_hashable(run.get("value")), []).append(run)
     table = []
-    for value, rs in groups.items():
-        entry = {"field": field, "value": value, "runs": [r["run"] for r in rs]}
-        for k in ("final", "oracle", "blind"):
+    for rs in groups.values():
+        entry = {"field": field, "value": rs[0].get("value"), "runs": [r.get("run") for r in rs]}
+        for k in SELECTED:
             entry[f"{k}_normalized"] = mean_std([r.get(f"{k}_normalized") for r in rs])
         if any("final_success_rate" in r for r in rs):
             entry["final_success_rate"] = mean_std([r.get("final_success_rate") for r in rs])
-        names = [n for n in rs[0].get("robust", {})]
+        names = list(rs[0].get("robust", {}))
         if names:
             entry["robust"] = {n: {f"{k}_normalized": mean_std([r.get("robust", {}).get(n, {}).get(f"{k}_normalized")
-                                                                for r in rs]) for k in ("final", "oracle", "blind")}
+                                                                for r in rs]) for k in SELECTED}
                                for n in names}
         table.append(entry)
     return table
+
+
+def _hashable(v):
+    return tuple(v) if isinstance(v, list) else v
 
 
 def format_value(v, sep: str = "/") -> str:

@@ -1,24 +1,19 @@
-"""A run directory's checkpoints and selected models, for one run or R runs of one program.
+"""A run directory, for one run or R runs of one program: `RunDir` is the only code that reads
+or writes its config.json, its end-of-run report.json, its checkpoints and its selected models
+(the train, evaluate, expert, expert_ars and report commands all go through it).
 
-  config.json         the config and a format version (written once, atomically)
-  checkpoints/<step>  full train state (orbax; last `keep_checkpoints`), buffer included
-                      unless `checkpoint_buffer` is off; R runs: run{id}/checkpoints/<step>,
-                      each a single-run state; pruned only once every run has saved
-  policies/<step>     actor parameters at each evaluation (R runs: stacked, [R, ...])
-  best_oracle/, best_blind/, best_last/   the policy (and what scored it) with the best
-                      ground-truth return, with the best relative reward (blind selection,
-                      docs/DESIGN.md §8), and of the last evaluation; R runs: one checkpoint with each
-                      run's own selected model stacked, and `env_steps` [R] saying when each
-                      was selected (-1: not yet)
-  selection.json      the running best values (R runs: a list, one entry per run)
-  selection_at.json   the same as of each full-state checkpoint, so a resume goes on from
-                      the selection of the checkpoint it starts from: evaluations past it
-                      (a killed process's lost timeline) are forgotten, and their policies/
-                      and best_*/ checkpoints deleted
+  config.json         the config, the package versions and what the command recorded (the
+                      algorithm, the demo's return; R runs: `runs`, `seeds`, `sweep`); written once
+  report.json         the end-of-run report (tdil_jax.run.results.report): each run's selected
+                      models' returns and the table over seeds; directories from before it hold
+                      summary.json (one run) or results.json (R runs), read as reports
+  checkpoints/, policies/, best_*/, selection*.json   the saved state (tdil_jax.run.saved)
+  metrics.jsonl / .csv, tb/, learning_curve.png       the logs (tdil_jax.io.logger, io.plots)
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -28,13 +23,14 @@ from typing import Optional
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from tdil_jax.io.checkpoint import CheckpointMismatch, Checkpointer
 from tdil_jax.io import write_json
-from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY
-from tdil_jax.envs.protocols import metric_names as protocol_names
-from tdil_jax.run.runs import Runs, saved_state
+from tdil_jax.io.checkpoint import Checkpointer
+from tdil_jax.io.logger import read_jsonl
+from tdil_jax.run import results
+from tdil_jax.run.saved import Checkpoints, RunDirError, Selection
+
+__all__ = ["RunDir", "RunDirError", "package_versions", "xla_flags", "version_changes"]
 
 FORMAT_VERSION = 1
 # What a checkpoint's structure depends on besides tdil_jax itself (the train state holds MJX
@@ -67,174 +63,206 @@ def version_changes(saved: Optional[dict]) -> str:
     diff = [f"{k} {saved[k]} -> {now.get(k, 'not installed')}" for k in VERSIONED
             if k in saved and saved[k] != now.get(k)]
     return ("written with " + ", ".join(diff)) if diff else "written with the installed package versions"
-KINDS = ("oracle", "blind", "last")  # the selected models
 
 
-class RunDirError(ValueError):
-    """The run directory cannot be used as asked."""
+class RunDir:
+    """The run directory at `path` (see the module's docstring for its layout)."""
 
+    CONFIG, REPORT = "config.json", "report.json"
+    OLD_REPORTS = ("results.json", "summary.json")   # before report.json: R runs, one run
 
-class Checkpoints:
-    """The runs' full-state checkpoints: checkpoints/ for one run, run{id}/checkpoints/ for R."""
+    def __init__(self, path):
+        self.path = Path(path)
+        self._saved: Optional[dict] = None
 
-    def __init__(self, out: Path, runs: Runs, resume: bool):
-        used = [out / "checkpoints", out / "policies", *out.glob("run*/checkpoints")]
-        if not resume and any(d.is_dir() and any(d.iterdir()) for d in used):
-            raise RunDirError(f"run directory {str(out)!r} already holds checkpoints; resume it "
-                              f"(--resume {out}) or choose another --out")
-        self.runs, self.out = runs, out
-        dirs = [out / "checkpoints"] if not runs.stacked else [out / f"run{i}" / "checkpoints" for i in runs.ids]
-        self.ckpts = [Checkpointer(d, keep=None) for d in dirs]   # pruned by `save`
+    def __str__(self) -> str:
+        return str(self.path)
 
-    def common_step(self) -> Optional[int]:
-        """The newest step every run's checkpoints hold (None if none)."""
-        common = set.intersection(*(set(c.all_steps()) for c in self.ckpts))
-        return max(common) if common else None
+    # -- config.json ---------------------------------------------------------------------------
+    def holds_run(self) -> bool:
+        """Whether a run was started here: config.json and its checkpoints."""
+        return (self.path / self.CONFIG).is_file() and (
+            (self.path / "checkpoints").is_dir() or any(self.path.glob("run*/checkpoints")))
 
-    def resume_step(self) -> Optional[int]:
-        step = self.common_step()
-        if step is None and any(c.latest_step() is not None for c in self.ckpts):
-            raise RunDirError(f"--resume {str(self.out)!r}: the runs' checkpoints share no step; the sweep "
-                              f"cannot be resumed")
-        return step
-
-    def restore(self, step: int):
-        """The runs' train states at `step`; a checkpoint another build wrote is a RunDirError that
-        names the package versions that changed."""
-        try:
-            return self.runs.restore(self.ckpts, step)
-        except CheckpointMismatch as e:
+    def saved(self, flag: str = "--resume", kind: str = "a run directory") -> dict:
+        """config.json, parsed (a RunDirError that names `flag` when it is missing or unreadable)."""
+        if self._saved is None:
+            if not self.holds_run():
+                raise RunDirError(f"{flag} {str(self.path)!r}: not {kind} (no config.json and "
+                                  f"checkpoints/); pass the --out of an earlier run")
             try:
-                saved = json.loads((self.out / "config.json").read_text()).get("versions")
-            except (OSError, ValueError, AttributeError):
-                saved = None
-            raise RunDirError(f"--resume {str(self.out)!r}: {e}; {version_changes(saved)}. Resume it with "
-                              f"those versions installed, or start a new run") from None
+                saved = json.loads((self.path / self.CONFIG).read_text())
+                dict(saved["config"])
+            except (ValueError, KeyError, TypeError):
+                raise RunDirError(f"{flag} {str(self.path)!r}: config.json is unreadable; the run cannot be "
+                                  f"used") from None
+            self._saved = saved
+        return self._saved
 
-    def save(self, steps: int, state) -> None:
-        saved = saved_state(self.runs.trainer.cfg, state)
-        for i, ck in enumerate(self.ckpts):
-            ck.save(steps, self.runs.take(saved, i))
-        for ck in self.ckpts:  # only now: a kill mid-way leaves every run with the previous step
-            ck.prune(self.runs.trainer.cfg.keep_checkpoints)
-
-    def oldest_kept(self, steps: int) -> Optional[int]:
-        """The oldest step every run still holds once the checkpoint at `steps` is saved and pruned."""
-        have = sorted(set.intersection(*(set(c.all_steps()) for c in self.ckpts)) | {steps})
-        return have[-min(self.runs.trainer.cfg.keep_checkpoints, len(have))]
-
-    def intact(self) -> str:
-        """Where a resume would start from, for an error message."""
-        good = self.common_step()
-        if good is None:
-            return "no checkpoint had been written yet"
-        if not self.runs.stacked:
-            return f"the last good checkpoint (env step {good}) under {self.ckpts[0].directory} is intact"
-        return f"the last good checkpoints (env step {good}) under {self.out.absolute()}/run*/ are intact"
-
-    def close(self):
-        for c in self.ckpts:
-            c.close()
-
-
-class Selection:
-    """What each evaluation keeps: the policies (policies/), the runs' selected models (best_*/)
-    and their running best values (selection.json)."""
-
-    def __init__(self, out: Path, runs: Runs, state, resumed_at: Optional[int] = None):
-        """`resumed_at`: the checkpoint step a resume starts from (None: a new run)."""
-        self.runs, self.path, self.at_path = runs, out / "selection.json", out / "selection_at.json"
-        self.policies = Checkpointer(out / "policies", keep=None)
-        self.best = {k: Checkpointer(out / f"best_{k}", keep=None) for k in KINDS}  # pruned by `checkpointed`
-        self.at = json.loads(self.at_path.read_text()) if resumed_at is not None and self.at_path.exists() else {}
-        if resumed_at is None:
-            saved = None
-        elif str(resumed_at) in self.at:
-            saved = self.at[str(resumed_at)]
-            for c in (self.policies, *self.best.values()):
-                c.drop_after(resumed_at)
-            self.at = {k: v for k, v in self.at.items() if int(k) <= resumed_at}
-            write_json(self.path, saved)
-        else:  # a run directory from before selection_at.json: its selection as it was left
-            saved = json.loads(self.path.read_text()) if self.path.exists() else None
-        if saved is None:
-            self.values = [{} for _ in range(len(runs))]
-        else:
-            self.values = saved if runs.stacked else [saved]
-        self.kept = _restore_kept(self.best, runs.trainer.selected, state) if runs.stacked else {}
-
-    def checkpointed(self, steps: int, keep_from: Optional[int]) -> None:
-        """Remembers the selection as of the full-state checkpoint at `steps`, before that
-        checkpoint is written; `keep_from`: the oldest checkpoint step still kept, so the best
-        models a resume from any kept checkpoint needs stay and older ones go."""
-        self.at = {k: v for k, v in self.at.items() if keep_from is None or int(k) >= keep_from}
-        self.at[str(steps)] = json.loads(json.dumps(self.saved))  # a copy: `record` updates the values in place
-        write_json(self.at_path, self.at)
-        if keep_from is not None:
-            for c in self.best.values():
-                older = [s for s in c.all_steps() if s <= keep_from]
-                if older:
-                    c.keep_from(max(older))
+    def write_config(self, config: dict, **info) -> None:
+        """config.json of a new run: `config` (Config.to_dict), the package versions, `info`."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._saved = {"format_version": FORMAT_VERSION, "config": config, "versions": package_versions(), **info}
+        write_json(self.path / self.CONFIG, self._saved)
 
     @property
-    def saved(self):
-        """selection.json's content: one run's dict, or R runs' list."""
-        return self.values if self.runs.stacked else self.values[0]
+    def algo(self) -> Optional[str]:
+        """What made the run: the recorded method (tdil+bc, bc, sac-expert, ars-expert, ...)."""
+        return self.saved().get("algo")
 
-    def record(self, rows: list[dict], state) -> None:
-        """Saves this evaluation's policies (`rows`: one per run) and keeps each run's best-oracle
-        (ground-truth return), best-blind (relative reward) and last models; for R runs each
-        kind's checkpoint holds every run's own selected model, stacked, with `env_steps` [R]
-        (when each was selected, -1 if not yet)."""
-        steps, selected = rows[0]["env_steps"], self.runs.trainer.selected
-        self.policies.save(steps, state.sac.actor_params)
-        kinds = [update_selection(sel, row) for sel, row in zip(self.values, rows)]
-        if not self.runs.stacked:
-            for kind in kinds[0]:
-                self.best[kind].save(steps, selected(state))
-        else:
-            params = None
-            for kind in KINDS:
-                mask = np.array([kind in k for k in kinds])
-                if not mask.any():
-                    continue
-                params = jax.device_get(selected(state)) if params is None else params
-                new = {**params, "env_steps": np.full(len(mask), steps, np.int32)}
-                old = self.kept.get(kind, {**params, "env_steps": np.full(len(mask), -1, np.int32)})
-                self.kept[kind] = jax.tree_util.tree_map(
-                    lambda a, b: np.where(mask.reshape((-1,) + (1,) * (np.ndim(a) - 1)), a, b), new, old)
-                self.best[kind].save(steps, self.kept[kind])
-        write_json(self.path, self.saved)
+    @property
+    def runs(self) -> Optional[list]:
+        """The program's runs (their id `run`, `seed`, swept `value`); None for a single run."""
+        return self.saved().get("runs")
 
-    def close(self):
-        for c in (self.policies, *self.best.values()):
-            c.close()
+    def config(self, steps: Optional[int] = None, expect_algo=None, flag: str = "--resume"):
+        """The run's Config from config.json (`steps` raises the total); `expect_algo`: the
+        recorded methods the caller accepts."""
+        from tdil_jax.config import ConfigError, make_config
+
+        saved = self.saved(flag)
+        if expect_algo is not None and saved.get("algo") not in expect_algo:
+            raise RunDirError(f"{flag} {str(self.path)!r}: made by {saved.get('algo')!r}, not by this command")
+        values = dict(saved["config"])
+        if steps is not None:
+            values["total_env_steps"] = steps
+        try:
+            return make_config(values.pop("env"), values)
+        except ConfigError as e:
+            raise RunDirError(f"{flag} {str(self.path)!r}: its config no longer validates ({e})") from None
+
+    def program(self) -> tuple[Optional[int], Optional[tuple]]:
+        """(seeds, (field, values) or None) of a --seeds/--sweep program; (None, None) for one run."""
+        saved = self.saved()
+        if "runs" not in saved:
+            return None, None
+        sweep = saved.get("sweep")
+        seeds = int(saved.get("seeds") or len(saved["runs"]))
+        if sweep is None:
+            return seeds, None
+        return seeds, (sweep["field"], [tuple(v) if isinstance(v, list) else v for v in sweep["values"]])
+
+    def run_position(self, run: Optional[int]) -> Optional[int]:
+        """Where run id `run` sits along the program's run axis (None for a single run)."""
+        runs = self.runs
+        if runs is None:
+            if run is not None:
+                raise RunDirError(f"--run {run}: {str(self.path)!r} holds a single run; drop --run")
+            return None
+        ids = [r["run"] for r in runs]
+        if run is None or run not in ids:
+            got = "" if run is None else f"--run {run}: no such run; "
+            raise RunDirError(f"{got}{str(self.path)!r} holds the runs {ids[0]}..{ids[-1]} of a --seeds/--sweep "
+                              f"program; choose one with --run I (the `seed` of its metrics rows)")
+        return ids.index(run)
+
+    def run_config(self, cfg, run: Optional[int]):
+        """The config of run `run` of a program (its seed and swept value); `cfg` for a single run."""
+        if run is None or self.runs is None:
+            return cfg
+        entry = next((r for r in self.runs if r["run"] == run), None)
+        if entry is None:
+            return cfg  # run_position names the problem
+        change = {"seed": entry["seed"]}
+        sweep = self.saved().get("sweep")
+        if sweep is not None:
+            v = entry["value"]
+            change[sweep["field"]] = tuple(v) if isinstance(v, list) else v
+        return dataclasses.replace(cfg, **change)
+
+    def written_with(self) -> str:
+        """How the recorded package versions differ from the installed ones."""
+        try:
+            saved = json.loads((self.path / self.CONFIG).read_text()).get("versions")
+        except (OSError, ValueError, AttributeError):
+            saved = None
+        return version_changes(saved)
+
+    # -- the saved state -------------------------------------------------------------------------
+    def checkpoints(self, runs, resume: bool) -> Checkpoints:
+        """The runs' full-state checkpoints (refused when a new run would overwrite some)."""
+        return Checkpoints(self.path, runs, resume, self.written_with)
+
+    def checkpointer(self, keep: int = 2) -> Checkpointer:
+        """checkpoints/ of a run that keeps its own state (the ARS expert)."""
+        return Checkpointer(self.path / "checkpoints", keep=keep)
+
+    def selection(self, runs, state, resumed_at: Optional[int] = None) -> Selection:
+        return Selection(self.path, runs, state, resumed_at=resumed_at)
+
+    def selected(self, which: str, like, run: Optional[int] = None):
+        """(params, env step) of the `which` model (oracle | blind | last) shaped as `like`; in a
+        program's directory, that of run `run` (its id)."""
+        if which not in results.KINDS:
+            raise RunDirError(f"--which {which!r}: choose one of {', '.join(('last', 'oracle', 'blind'))}")
+        pos = self.run_position(run)
+        ckpt = Checkpointer(self.path / f"best_{which}", keep=1)
+        try:
+            step = ckpt.latest_step()
+            if step is None:
+                raise RunDirError(f"no '{which}' policy under {str(self.path)!r} (the run has not evaluated yet)")
+            if pos is None:
+                return ckpt.restore(step, like), step
+            n = len(self.runs)   # a program keeps every run's model stacked, with the step each was selected at
+            like = jax.tree_util.tree_map(lambda x: jnp.zeros((n, *x.shape), x.dtype), like)
+            got = ckpt.restore(step, {**like, "env_steps": jnp.zeros(n, jnp.int32)})
+        finally:
+            ckpt.close()
+        step = int(got.pop("env_steps")[pos])
+        if step < 0:
+            raise RunDirError(f"no '{which}' policy for run {run} under {str(self.path)!r} (it has not been "
+                              f"selected yet)")
+        return jax.tree_util.tree_map(lambda x: x[pos], got), step
+
+    def metrics(self) -> list[dict]:
+        """metrics.jsonl's rows ([] before the first)."""
+        f = self.path / "metrics.jsonl"
+        return read_jsonl(f) if f.is_file() else []
+
+    def elapsed_at(self, steps: int, key: str = "env_steps") -> float:
+        """time_s of the last metrics row at or before `steps` (of `key`): the training time of
+        the earlier segments a resume goes on from; 0 without one."""
+        rows = [r for r in self.metrics() if r.get(key, steps + 1) <= steps]
+        return float(rows[-1].get("time_s", 0.0)) if rows else 0.0
+
+    # -- report.json -----------------------------------------------------------------------------
+    def write_report(self, report: dict) -> None:
+        write_json(self.path / self.REPORT, report)
+
+    def has_report(self) -> bool:
+        return any((self.path / f).is_file() for f in (self.REPORT, *self.OLD_REPORTS))
+
+    def report(self) -> dict:
+        """The end-of-run report; an older directory's results.json (the same layout) or
+        summary.json (one run: converted) read as one. A RunDirError when there is none."""
+        for name in (self.REPORT, *self.OLD_REPORTS):
+            f = self.path / name
+            if f.is_file():
+                try:
+                    got = json.loads(f.read_text())
+                except ValueError:
+                    raise RunDirError(f"{str(f)!r} is unreadable; re-run or --resume the run to rewrite it") from None
+                return got if name != "summary.json" else _from_summary(got)
+        raise RunDirError(f"{str(self.path)!r} holds no report (report.json) yet: the run has not finished a "
+                          f"segment; --resume it")
 
 
-def update_selection(selection: dict, row: dict) -> list[str]:
-    """Records this evaluation in `selection`; returns the kinds (`KINDS`) whose model it now is:
-    best ground-truth return (oracle), best relative reward (blind), and always the last."""
-    kinds = []
-    for kind, key in (("oracle", "eval/return"), ("blind", BLIND_KEY)):
-        v = row.get(key)
-        if v is None or not np.isfinite(v):
-            continue
-        if kind not in selection or v > selection[kind]["value"]:
-            selection[kind] = {"value": v, "env_steps": row["env_steps"], **_scores(row)}
-            kinds.append(kind)
-    selection["last"] = {"env_steps": row["env_steps"], **_scores(row)}
-    return [*kinds, "last"]
-
-
-def _restore_kept(best: dict, selected, state) -> dict:
-    """The stacked selected models saved so far (a resumed sweep), on the host."""
-    like = {**jax.eval_shape(selected, state),
-            "env_steps": jax.ShapeDtypeStruct(state.env_steps.shape, jnp.int32)}
-    return {k: jax.device_get(m.restore(None, like)) for k, m in best.items() if m.latest_step() is not None}
-
-
-def _scores(row: dict) -> dict:
-    """What a selected model is remembered by: its return, its success rate where there is one,
-    and the same under each perturbed evaluation protocol."""
-    keys = ("eval/return", SUCCESS_KEY, *(f"eval/{n}/{m}" for n in protocol_names(row) for m in ("return", "success_rate")))
-    return {k: row[k] for k in keys if k in row}
+def _from_summary(s: dict) -> dict:
+    """An old single run's summary.json as a report: its one run's entry and the table."""
+    entry = {"run": None, "seed": s.get("config", {}).get("seed"), "value": None}
+    for new, old in (("final", "last"), ("oracle", "oracle"), ("blind", "blind")):
+        for part in ("return", "normalized", "env_steps", "success_rate"):
+            if f"{old}_{part}" in s:
+                entry[f"{new}_{part}"] = s[f"{old}_{part}"]
+    if "final_eval_return" in s:   # an expert's summary
+        entry.update(final_return=s["final_eval_return"], oracle_return=s.get("best_eval_return"),
+                     oracle_env_steps=s.get("best_env_steps"))
+    if "blind_decrease_ratio" in s:
+        entry["blind_decrease_ratio"] = s["blind_decrease_ratio"]
+    if s.get("robust"):
+        entry["robust"] = {n: {k.replace("last_", "final_"): v for k, v in r.items()} for n, r in s["robust"].items()}
+    info = {k: v for k, v in s.items() if k in ("env", "algo", "variant", "demo_return", "env_steps", "wall_clock_s",
+                                                 "device", "preset", "config", "iterations")}
+    table = results.summarize([entry], None)
+    return {"report_version": 0, "converted_from": "summary.json", **info, "seeds": 1, "sweep_field": None,
+            "num_runs": 1, "runs": [entry], "table": table, "table_text": results.format_table(table, None)}

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Optional, Sequence
+from typing import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -28,19 +28,17 @@ SWEEPABLE = hparams_lib.sweepable()
 TUPLE_FIELDS = hparams_lib.tuple_fields()   # one sweep value is written a/b/c
 
 
-def _refuse(field: str, why: str):
-    raise ConfigError(f"cannot sweep '{field}' in one program: {why}; run each value as a separate "
-                      f"program instead (see launch/static_sweep.sh)")
-
-
 def check_sweepable(field: str) -> None:
     """Raises ConfigError unless `field` is a dynamic setting a batched run can vary."""
+    dynamic = hparams_lib.dynamic_fields()
     if field not in {f.name for f in dataclasses.fields(Config)}:
         raise ConfigError(f"cannot sweep '{field}': unknown config field; sweepable: {', '.join(SWEEPABLE)}")
-    if field not in hparams_lib.dynamic_fields():
-        _refuse(field, "it is static (it changes the compiled program: shapes, loop lengths or switches)")
+    if field not in dynamic:
+        raise ConfigError(f"cannot sweep '{field}' in one program: it is static (it changes the compiled "
+                          f"program: shapes, loop lengths or switches); run each value as a separate "
+                          f"program instead (see launch/static_sweep.sh)")
     if field not in SWEEPABLE:  # declared `_fixed`, with the reason
-        raise ConfigError(f"cannot sweep '{field}': {hparams_lib.declaration(field)['why']}")
+        raise ConfigError(f"cannot sweep '{field}': {dynamic[field].metadata['why']}")
 
 
 def value_columns(field: str, v) -> dict:
@@ -139,12 +137,3 @@ def swept_values(states, field: str) -> np.ndarray:
         return np.asarray(jax.device_get(states.hparams[field]))
     opt = hparams_lib.get_path(states, _lr_path(states, field))
     return np.asarray(jax.device_get(opt.hyperparams["learning_rate"]))
-
-
-def saved_sweep(saved: dict) -> tuple[int, Optional[tuple]]:
-    """(seeds, (field, values) or None) of the sweep whose config.json is `saved`."""
-    sw = saved.get("sweep")
-    if sw is None:
-        return int(saved["seeds"]), None
-    field = sw["field"]
-    return int(saved["seeds"]), (field, [tuple(v) if field in TUPLE_FIELDS else v for v in sw["values"]])
