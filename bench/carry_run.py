@@ -2,6 +2,7 @@
 
     python bench/carry_run.py RUN DEST      # DEST: RUN without its replay buffer
     python -m tdil_jax.expert --resume DEST_COPY --time-limit S   # later, elsewhere
+    python bench/carry_run.py RUN DEST --selected-only   # config, logs and selected models only
 
 Development machines are wiped between sessions and a long CPU run (the ant expert) outlives
 one. Its full checkpoint holds the replay buffer (tens of MB); this writes DEST with the same
@@ -11,6 +12,9 @@ networks, optimiser moments, temperature and step counts, and refills an empty b
 warm-up from the restored policy (`Runs.restore`): the curve goes on from the same weights,
 but it is not the exact resume that the full checkpoint gives. Expert runs only: one run, or
 R runs of one program (`bench/sac_backbone.py`: a checkpoint folder per run, run{i}/checkpoints).
+Each selected model (best_*/) is carried at the newest step a resume from DEST needs.
+`--selected-only` leaves the train state out: DEST is not resumable, but `python -m
+tdil_jax.evaluate DEST --which oracle` and the report read it (about 2 MB for 3 SAC runs).
 """
 
 from __future__ import annotations
@@ -35,6 +39,8 @@ def main(argv=None) -> int:
     p.add_argument("run")
     p.add_argument("dest")
     p.add_argument("--keep-policies", type=int, default=1, help="newest evaluation policies to keep")
+    p.add_argument("--selected-only", action="store_true",
+                   help="no train state and no evaluation policies: evaluable, not resumable")
     a = p.parse_args(argv)
     run, dest = Path(a.run), Path(a.dest)
     if dest.exists():
@@ -66,16 +72,23 @@ def main(argv=None) -> int:
     for f in run.iterdir():
         if f.name in SKIP or (f.is_dir() and f.name.startswith("run") and (f / "checkpoints").is_dir()):
             continue
+        if f.is_dir() and f.name.startswith("best_"):   # the newest selected model at or before `step`
+            kept = sorted((int(d.name) for d in f.iterdir() if d.name.isdigit() and int(d.name) <= step))
+            if kept:
+                shutil.copytree(f / str(kept[-1]), tmp / f.name / str(kept[-1]))
+            continue
         (shutil.copytree if f.is_dir() else shutil.copy2)(f, tmp / f.name)
     pols = sorted((run / "policies").iterdir(), key=lambda d: int(d.name)) if (run / "policies").is_dir() else []
-    for d in pols[-a.keep_policies:] if a.keep_policies > 0 else []:
+    for d in pols[-a.keep_policies:] if a.keep_policies > 0 and not a.selected_only else []:
         shutil.copytree(d, tmp / "policies" / d.name)
     saved["config"]["checkpoint_buffer"] = False
     saved["carried_from"] = {"run": str(run), "step": int(step),
-                             "note": "checkpoint without the replay buffer (bench/carry_run.py): a "
+                             "note": "selected models only (bench/carry_run.py --selected-only): evaluate "
+                                     "and report read it, --resume cannot" if a.selected_only else
+                                     "checkpoint without the replay buffer (bench/carry_run.py): a "
                                      "--resume refills the buffer with a warm-up from the restored policy"}
     write_json(tmp / "config.json", saved)
-    for rel, (step, state) in states.items():
+    for rel, (step, state) in ({} if a.selected_only else states).items():
         light = Checkpointer(tmp / rel, keep=None)
         light.save(step, state.replace(buffer=None))
         light.close()

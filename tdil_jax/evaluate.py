@@ -97,7 +97,7 @@ def _main(args) -> int:
     if args.episodes <= 0:
         raise cli.UsageError("--episodes must be a positive integer")
     rd = RunDir(args.run_dir)
-    cfg, run = rd.config(flag="evaluate"), rd.path
+    cfg, run = rd.config(flag="evaluate", state=False), rd.path
     env = task_env(cfg)
     b = BatchedEnv(env, 1, cfg.episode_length)
     sac, params, step = load_selected(rd, args.which, cfg, b.obs_size, b.action_size, args.run)

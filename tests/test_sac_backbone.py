@@ -41,3 +41,17 @@ def test_backbone_runs_seeds_in_one_program_carries_and_resumes(tmp_path, point_
     got = sorted((r["seed"], r["env_steps"]) for r in _rows(carried))
     assert got == [(0, 200), (0, 300), (0, 400), (1, 200), (1, 300), (1, 400)]
     assert np.isfinite([r["critic_loss"] for r in _rows(carried) if "critic_loss" in r]).all()
+    # carried with its selected models only: evaluable (each run's oracle model), not resumable
+    slim = tmp_path / "slim"
+    assert carry_run([str(carried), str(slim), "--selected-only"]) == 0
+    assert not list(slim.glob("run*/checkpoints")) and not (slim / "policies").exists()
+    assert len(list((slim / "best_oracle").iterdir())) == 1   # the newest selected model only
+    from tdil_jax import evaluate
+    from tdil_jax.run.rundir import RunDir, RunDirError
+
+    assert evaluate.main([str(slim), "--which", "oracle", "--run", "1", "--episodes", "1"]) == 0
+    try:
+        RunDir(slim).config()
+        raise AssertionError("a directory without its train state must not be resumable")
+    except RunDirError as e:
+        assert "not a run directory" in str(e)

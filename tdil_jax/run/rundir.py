@@ -79,15 +79,17 @@ class RunDir:
         return str(self.path)
 
     # -- config.json ---------------------------------------------------------------------------
-    def holds_run(self) -> bool:
-        """Whether a run was started here: config.json and its checkpoints."""
-        return (self.path / self.CONFIG).is_file() and (
-            (self.path / "checkpoints").is_dir() or any(self.path.glob("run*/checkpoints")))
+    def holds_run(self, state: bool = True) -> bool:
+        """Whether a run was started here: config.json and its checkpoints (`state`), or at least
+        its selected models (a directory carried for evaluation only, bench/carry_run.py)."""
+        kept = ("checkpoints", "run*/checkpoints") + (() if state else ("best_*",))
+        return (self.path / self.CONFIG).is_file() and any(d.is_dir() for g in kept for d in self.path.glob(g))
 
-    def saved(self, flag: str = "--resume", kind: str = "a run directory") -> dict:
-        """config.json, parsed (a RunDirError that names `flag` when it is missing or unreadable)."""
+    def saved(self, flag: str = "--resume", kind: str = "a run directory", state: bool = True) -> dict:
+        """config.json, parsed (a RunDirError that names `flag` when it is missing or unreadable);
+        `state`: the directory must hold the checkpoints a resume needs."""
         if self._saved is None:
-            if not self.holds_run():
+            if not self.holds_run(state):
                 raise RunDirError(f"{flag} {str(self.path)!r}: not {kind} (no config.json and "
                                   f"checkpoints/); pass the --out of an earlier run")
             try:
@@ -115,12 +117,12 @@ class RunDir:
         """The program's runs (their id `run`, `seed`, swept `value`); None for a single run."""
         return self.saved().get("runs")
 
-    def config(self, steps: Optional[int] = None, expect_algo=None, flag: str = "--resume"):
+    def config(self, steps: Optional[int] = None, expect_algo=None, flag: str = "--resume", state: bool = True):
         """The run's Config from config.json (`steps` raises the total); `expect_algo`: the
-        recorded methods the caller accepts."""
+        recorded methods the caller accepts; `state`: as for `saved`."""
         from tdil_jax.config import ConfigError, make_config
 
-        saved = self.saved(flag)
+        saved = self.saved(flag, state=state)
         if expect_algo is not None and saved.get("algo") not in expect_algo:
             raise RunDirError(f"{flag} {str(self.path)!r}: made by {saved.get('algo')!r}, not by this command")
         values = dict(saved["config"])
