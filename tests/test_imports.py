@@ -107,3 +107,9 @@ def test_old_module_paths_are_the_moved_modules():
             if isinstance(node, ast.ImportFrom) and node.module == "tdil_jax":
                 stale += [f"{module_name(path)}: tdil_jax.{a.name}" for a in node.names if a.name in MOVED]
     assert stale == [], "imports of old module paths: " + ", ".join(stale)
+
+
+def test_no_module_is_over_350_lines():
+    """Small files (issue 45): a module that grows past 350 lines is split by what it does."""
+    long = {module_name(p): n for p in ROOT.rglob("*.py") if (n := len(p.read_text().splitlines())) > 350}
+    assert long == {}, f"modules over 350 lines: {long}"

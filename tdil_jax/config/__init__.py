@@ -26,6 +26,7 @@ from typing import Any, Mapping
 from tdil_jax.config import algorithms
 from tdil_jax.config.algorithms import LEARNERS
 from tdil_jax.config.presets import CPU_PRESET, PRESETS
+from tdil_jax.config.named import CONFIG_DIR, named_configs, resolve_config  # noqa: F401  (re-exported)
 from tdil_jax.config.validation import REWARD_PATHS, ConfigError, default_multistep_weights, validate  # noqa: F401
 
 # LEARNERS (tdil_jax/config/algorithms.py): the coefficient sets a field's `reads` may name
@@ -309,32 +310,6 @@ def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None,
     for k, v in (overrides or {}).items():
         values[k] = coerce(k, v)
     return Config(**values)
-
-
-# the repository's configs/ folder (beside the package in a clone or an editable install)
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
-
-
-def named_configs() -> list[str]:
-    """Names of the YAML configs in the repository's configs/ (`--config NAME`)."""
-    return sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
-
-
-def resolve_config(name_or_path: str) -> tuple[str, Path]:
-    """(preset name, YAML path) of `--config`: an existing file is used as given (its name is
-    the path); otherwise a shipped name, e.g. 'reference' -> configs/reference.yaml."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return str(name_or_path), p
-    names = ", ".join(named_configs())
-    if p.name != str(name_or_path) or p.suffix in (".yaml", ".yml"):
-        raise ConfigError(f"config file {str(p)!r} does not exist; pass a YAML file or a shipped "
-                          f"config name ({names})")
-    shipped = CONFIG_DIR / f"{name_or_path}.yaml"
-    if not shipped.is_file():
-        raise ConfigError(f"unknown config name {str(name_or_path)!r}; in {CONFIG_DIR}: {names or 'none'} "
-                          f"(or pass a YAML file)")
-    return str(name_or_path), shipped
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
