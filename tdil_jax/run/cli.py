@@ -75,9 +75,11 @@ def wants_cpu_preset(args) -> bool:
 def print_cpu_preset_note(args, cfg) -> None:
     """The one line that says a run took the CPU preset by default (`wants_cpu_preset`); the
     commands print it once every check has passed, so a refused run's stderr stays one line."""
-    if cfg.preset.startswith("cpu") and not getattr(args, "cpu", False):
-        print(f"note: no GPU here, so {cfg.env} runs the --cpu preset (tdil_jax.config.presets.CPU_PRESET, sized for a "
-              f"few CPU cores); pass --gpu-preset to run the GPU-sized preset anyway", file=sys.stderr, flush=True)
+    from tdil_jax.run.cpu_note import preset_note
+
+    line = preset_note(cfg, getattr(args, "cpu", False))
+    if line:
+        print(line, file=sys.stderr, flush=True)
 
 
 def explicit_overrides(args, extra: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -236,13 +238,12 @@ def train_job(args, extra: dict) -> TrainJob:
         n = seeds * (1 if parsed is None else len(parsed[1]))
         values = "" if parsed is None else f" x {parsed[0]}=" + ",".join(format_value(v) for v in parsed[1])
         runs = f"{n} runs ({seeds} seeds{values}) in one program, {cfg.total_env_steps:,} env steps each"
+    explicit = explicit_overrides(args, extra)
     env_and_demo = demos.load_for(cfg)
     check_writable(out)
-    if not args.resume:
-        print_cpu_preset_note(args, cfg)
-        cfg = cpu_note.choose_reward_path(cfg, env_and_demo[1], explicit_overrides(args, extra))
+    cfg, before, after = cpu_note.notes(cfg, env_and_demo[1], asked_for_cpu=getattr(args, "cpu", False),
+                                        explicit=explicit, resumed=bool(args.resume))
     path = f", reward path {cfg.reward_path}" if algorithms.get(cfg.algo).reward_path else ""
-    print(f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {runs}, {cfg.num_envs} envs{path} -> {out}",
-          file=sys.stderr)
-    cpu_note.print_cpu_note(cfg, env_and_demo[1], resumed=bool(args.resume))
+    header = f"tdil: {cfg.method} on {cfg.env} ({cfg.preset} config), {runs}, {cfg.num_envs} envs{path} -> {out}"
+    print("\n".join([*before, header, *after]), file=sys.stderr, flush=True)
     return TrainJob(cfg, out, seeds, parsed, env_and_demo, bool(args.resume), deadline_s)

@@ -13,8 +13,8 @@ the note says that instead); the progress bar's ETA, measured chunk by chunk, is
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
+from typing import Optional
 
 import jax
 import jax.numpy as jnp
@@ -158,23 +158,35 @@ def faster_reward_path(cfg: Config, obs_size: int, expert_next_obs, margin: floa
     return ("split_bf16" if rates["split_bf16"] >= margin * rates["split"] else "split"), rates
 
 
-def choose_reward_path(cfg: Config, demo, explicit: dict) -> Config:
+def preset_note(cfg: Config, asked_for_cpu: bool) -> Optional[str]:
+    """The line that says a run took the CPU preset by default (not asked for with --cpu)."""
+    if not cfg.preset.startswith("cpu") or asked_for_cpu:
+        return None
+    return (f"note: no GPU here, so {cfg.env} runs the --cpu preset (tdil_jax.config.presets.CPU_PRESET, sized for a "
+            f"few CPU cores); pass --gpu-preset to run the GPU-sized preset anyway")
+
+
+def choose_reward_path(cfg: Config, demo, explicit: dict) -> tuple[Config, Optional[str]]:
     """Under the CPU preset, TDIL's reward path measured on the spot: split_bf16 only where this
-    CPU's bf16 matmuls are faster (`faster_reward_path`), unless the command line chose one; one
-    line says which and why."""
+    CPU's bf16 matmuls are faster (`faster_reward_path`), unless the command line chose one;
+    returns the config and the line that says which and why."""
     if not cfg.preset.startswith("cpu") or not algorithms.get(cfg.algo).reward_path or "reward_path" in explicit:
-        return cfg
+        return cfg, None
     path, rates = faster_reward_path(cfg, demo.obs_size, demo.next_obs)
-    print(f"note: reward path {path} (measured here: split {rates['split'] / 1e6:.2f}, split_bf16 "
-          f"{rates['split_bf16'] / 1e6:.2f} M pairs/s; bf16 is used only where it is >= 10 % faster); "
-          f"--reward-path sets it", file=sys.stderr, flush=True)
-    return dataclasses.replace(cfg, reward_path=path)
+    return dataclasses.replace(cfg, reward_path=path), (
+        f"note: reward path {path} (measured here: split {rates['split'] / 1e6:.2f}, split_bf16 "
+        f"{rates['split_bf16'] / 1e6:.2f} M pairs/s; bf16 is used only where it is >= 10 % faster); "
+        f"--reward-path sets it")
 
 
-def print_cpu_note(cfg: Config, demo, resumed: bool = False) -> None:
-    """On a machine without an accelerator, one line: how long this run would take here, and
-    the flags of a short look."""
+def notes(cfg: Config, demo, *, asked_for_cpu: bool, explicit: dict, resumed: bool) -> tuple[Config, list, list]:
+    """What a train command tells a CPU user, before and after its header line, and the config
+    with the reward path chosen here: (cfg, lines before, lines after). A new run: the preset
+    note and the reward path; every run on a machine without an accelerator: the cost note."""
+    before = []
+    if not resumed:
+        cfg, path_line = choose_reward_path(cfg, demo, explicit)
+        before = [x for x in (preset_note(cfg, asked_for_cpu), path_line) if x]
     note = cpu_note(cfg, demo.obs_size, demo.action_size, demo.next_obs, cpu_preset=cfg.preset.startswith("cpu"),
                     resumed=resumed)
-    if note:
-        print(note, file=sys.stderr, flush=True)
+    return cfg, before, [note] if note else []
