@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tdil_jax.config import LEARNERS, Config
+from tdil_jax.config import LEARNERS, Config, ConfigError
 
 # field name -> float32 array ([] or, for a tuple field, [len]): what `hp["gamma"]` reads
 Hparams = dict[str, jax.Array]
@@ -97,6 +97,17 @@ def lr_state_paths(state) -> dict[str, tuple[str, ...]]:
 
     walk(state, ())
     return out
+
+
+def lr_state_path(state, field: str) -> tuple[str, ...]:
+    """Where the optimiser state holding learning rate `field` sits in `state` (a ConfigError
+    that says why when this trainer has no such optimiser)."""
+    paths = lr_state_paths(state)
+    if field not in paths:
+        why = declaration(field)["when"]
+        raise ConfigError(f"cannot sweep '{field}': this trainer has no optimiser with that learning rate"
+                          + ("" if why is None else f" ({why[1]})"))
+    return paths[field]
 
 
 def get_path(obj, path: tuple[str, ...]):

@@ -110,7 +110,7 @@ def apply_sweep(states, field: str, values_per_run):
         if hasattr(old, "sharding"):
             new = jax.device_put(new, old.sharding)
         return states.replace(hparams={**states.hparams, field: new})
-    path = _lr_path(states, field)
+    path = hparams_lib.lr_state_path(states, field)
     opt = hparams_lib.get_path(states, path)
     old = opt.hyperparams["learning_rate"]
     new = jnp.asarray(vals, old.dtype).reshape(old.shape)
@@ -120,20 +120,10 @@ def apply_sweep(states, field: str, values_per_run):
     return hparams_lib.replace_path(states, path, opt)
 
 
-def _lr_path(states, field: str) -> tuple[str, ...]:
-    """Where the optimiser state holding learning rate `field` sits in `states`."""
-    paths = hparams_lib.lr_state_paths(states)
-    if field not in paths:
-        why = hparams_lib.declaration(field)["when"]
-        raise ConfigError(f"cannot sweep '{field}': this trainer has no optimiser with that learning rate"
-                          + ("" if why is None else f" ({why[1]})"))
-    return paths[field]
-
-
 def swept_values(states, field: str) -> np.ndarray:
     """The per-run values of a sweepable field in `states` ([R])."""
     check_sweepable(field)
     if field in hparams_lib.of_kind("hparam"):
         return np.asarray(jax.device_get(states.hparams[field]))
-    opt = hparams_lib.get_path(states, _lr_path(states, field))
+    opt = hparams_lib.get_path(states, hparams_lib.lr_state_path(states, field))
     return np.asarray(jax.device_get(opt.hyperparams["learning_rate"]))
