@@ -185,8 +185,9 @@ def notes(cfg: Config, demo, *, asked_for_cpu: bool, explicit: dict, resumed: bo
     note and the reward path; every run on a machine without an accelerator: the cost note."""
     before = []
     if not resumed:
+        preset = preset_note(cfg, asked_for_cpu)
         cfg, path_line = choose_reward_path(cfg, demo, explicit)
-        before = [x for x in (preset_note(cfg, asked_for_cpu), path_line) if x]
+        before = [x for x in (preset, path_line) if x]
     note = cpu_note(cfg, demo.obs_size, demo.action_size, demo.next_obs, cpu_preset=cfg.preset.startswith("cpu"),
                     resumed=resumed)
     return cfg, before, [note] if note else []

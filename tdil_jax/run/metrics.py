@@ -63,3 +63,12 @@ def robust_panel(protocol_specs) -> tuple[str, ...]:
 
     names = [p.name for p in parse_all(protocol_specs)]
     return ("eval/normalized_return", *(f"eval/{n}/normalized_return" for n in names)) if names else ()
+
+
+def plot_keys(cfg) -> tuple:
+    """The learning curve's panels for `cfg`: the normalised return (beside it, under each
+    perturbed evaluation protocol), then the algorithm's own (`Algorithm.plot_keys`)."""
+    from tdil_jax.config import algorithms
+
+    robust = robust_panel(cfg.eval_protocols)
+    return ("eval/normalized_return", *([robust] if robust else []), *algorithms.get(cfg.algo).plot_keys)

@@ -20,17 +20,10 @@ from tdil_jax.demos import load_for
 from tdil_jax.io.plots import plot_curves
 from tdil_jax.run import loop, results
 from tdil_jax.run.batching import BatchedTrainer, make_batched, placer, run_seeds, seed_keys
-from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY, robust_panel
+from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY, plot_keys
 from tdil_jax.run.rundir import RunDir
 from tdil_jax.run.runs import Runs, one_run
 from tdil_jax.run.sweep_spec import apply_sweep, parse_sweep, sweep_config, value_columns
-
-
-def plot_keys(cfg) -> tuple:
-    """The learning curve's panels for `cfg`: the normalised return (beside it, under each
-    perturbed evaluation protocol), then the algorithm's own."""
-    robust = robust_panel(cfg.eval_protocols)
-    return ("eval/normalized_return", *([robust] if robust else []), *algorithms.get(cfg.algo).plot_keys)
 
 
 def train(cfg: Config, out_dir, seeds: Optional[int] = None, sweep: Optional[str | tuple] = None,
@@ -47,7 +40,7 @@ def train(cfg: Config, out_dir, seeds: Optional[int] = None, sweep: Optional[str
     processes (jax.distributed), each process trains its own block of runs of the global
     R x process_count under out/process{p}, process p on seeds cfg.seed + p*seeds + ....
     `batched` is an already compiled `make_batched(make_trainer(cfg, ...), R)` to reuse."""
-    single, keys = seeds is None and sweep is None, plot_keys(cfg)
+    single = seeds is None and sweep is None
     seeds = 1 if seeds is None else seeds
     if not isinstance(seeds, int) or seeds < 1:
         raise ConfigError(f"--seeds {seeds!r}: must be a positive integer")
@@ -61,6 +54,7 @@ def train(cfg: Config, out_dir, seeds: Optional[int] = None, sweep: Optional[str
     demo_return = float(np.mean(demo.episode_return))
     out, info = Path(out_dir), {"algo": cfg.method, "demo_return": demo_return, "demo": cfg.demo or f"shipped:{cfg.env}"}
     program, runs, out = _program(cfg, out, None if single else seeds, field, values, env, demo, devices, batched)
+    keys = plot_keys(cfg)
     if single:
         title = cfg.env
     else:
