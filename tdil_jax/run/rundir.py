@@ -88,16 +88,19 @@ class RunDir:
     def saved(self, flag: str = "--resume", kind: str = "a run directory", state: bool = True) -> dict:
         """config.json, parsed (a RunDirError that names `flag` when it is missing or unreadable);
         `state`: the directory must hold the checkpoints a resume needs."""
+        if not self.holds_run(state):
+            raise RunDirError(f"{flag} {str(self.path)!r}: not {kind} (no config.json and "
+                              f"checkpoints/); pass the --out of an earlier run")
+        return self._config_json(flag)
+
+    def _config_json(self, flag: str = "--resume") -> dict:
         if self._saved is None:
-            if not self.holds_run(state):
-                raise RunDirError(f"{flag} {str(self.path)!r}: not {kind} (no config.json and "
-                                  f"checkpoints/); pass the --out of an earlier run")
             try:
                 saved = json.loads((self.path / self.CONFIG).read_text())
                 dict(saved["config"])
-            except (ValueError, KeyError, TypeError):
-                raise RunDirError(f"{flag} {str(self.path)!r}: config.json is unreadable; the run cannot be "
-                                  f"used") from None
+            except (OSError, ValueError, KeyError, TypeError):
+                raise RunDirError(f"{flag} {str(self.path)!r}: config.json is missing or unreadable; the run "
+                                  f"cannot be used") from None
             self._saved = saved
         return self._saved
 
@@ -110,12 +113,12 @@ class RunDir:
     @property
     def algo(self) -> Optional[str]:
         """What made the run: the recorded method (tdil+bc, bc, sac-expert, ars-expert, ...)."""
-        return self.saved().get("algo")
+        return self._config_json().get("algo")
 
     @property
     def runs(self) -> Optional[list]:
         """The program's runs (their id `run`, `seed`, swept `value`); None for a single run."""
-        return self.saved().get("runs")
+        return self._config_json().get("runs")
 
     def config(self, steps: Optional[int] = None, expect_algo=None, flag: str = "--resume", state: bool = True):
         """The run's Config from config.json (`steps` raises the total); `expect_algo`: the
@@ -135,7 +138,7 @@ class RunDir:
 
     def program(self) -> tuple[Optional[int], Optional[tuple]]:
         """(seeds, (field, values) or None) of a --seeds/--sweep program; (None, None) for one run."""
-        saved = self.saved()
+        saved = self._config_json()
         if "runs" not in saved:
             return None, None
         sweep = saved.get("sweep")
@@ -166,7 +169,7 @@ class RunDir:
         if entry is None:
             return cfg  # run_position names the problem
         change = {"seed": entry["seed"]}
-        sweep = self.saved().get("sweep")
+        sweep = self._config_json().get("sweep")
         if sweep is not None:
             v = entry["value"]
             change[sweep["field"]] = tuple(v) if isinstance(v, list) else v
