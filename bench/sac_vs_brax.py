@@ -69,7 +69,6 @@ def run_ours(args, out: Path, record):
                                      checkpoint_every=10**9))
     trainer = make_sac_trainer(cfg)
     run_dir = Path(args.run_dir) if args.run_dir else out / "ours_run"
-    t0 = time.time()
     res = loop.run(trainer, run_dir, quiet=True, deadline_s=args.ours_budget_s,
                    run_info={"algo": "sac-expert", "env_kwargs": env_kwargs(cfg.env)})
     hist = res.history

@@ -27,6 +27,7 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import importlib.resources
 import json
 import os
@@ -203,15 +204,23 @@ def load(
     Raises:
       DemoError: with a one-line message naming the problem and the fix.
     """
+    with _demo_files(path_or_env) as (npz_path, env_guess, json_path):
+        return _load_file(npz_path, env_guess, num_demos, obs_size, action_size, json_path, env=env)
+
+
+@contextlib.contextmanager
+def _demo_files(path_or_env: str | os.PathLike):
+    """(the .npz path, the env name it suggests, its metadata JSON: a path, None for none, or
+    _NO_JSON for "beside the .npz") of a demo path or a shipped demo's env name; the shipped
+    files stay readable while the context is open."""
     arg = os.fspath(path_or_env)
     p = pathlib.Path(arg).expanduser()
-    candidates = [p, _npz_path(p)]
-    found = next((c for c in candidates if c.is_file()), None)
+    found = next((c for c in (p, _npz_path(p)) if c.is_file()), None)
     if found is None and p.is_dir():
         raise DemoError(f"demo {p}: is a directory; pass the path of a .npz demo file")
     if found is not None:
-        npz_path = _npz_path(found) if found.suffix == ".json" else found
-        return _load_file(npz_path, arg, num_demos, obs_size, action_size, env=env)
+        yield (_npz_path(found) if found.suffix == ".json" else found), arg, _NO_JSON
+        return
     if not isinstance(path_or_env, str) or _looks_like_path(arg):
         raise DemoError(
             f"demo {p}: file does not exist; check the path or make one with "
@@ -225,12 +234,11 @@ def load(
             f"make one with `python -m tdil_jax.expert --env {arg} --collect 3` and pass its path"
         )
     root = _shipped_dir()
-    with importlib.resources.as_file(root / f"{name}.npz") as npz_path:
-        json_res = root / f"{name}.json"
-        if json_res.is_file():
-            with importlib.resources.as_file(json_res) as jp:
-                return _load_file(pathlib.Path(npz_path), name, num_demos, obs_size, action_size, jp, env=env)
-        return _load_file(pathlib.Path(npz_path), name, num_demos, obs_size, action_size, None, env=env)
+    json_res = root / f"{name}.json"
+    with contextlib.ExitStack() as stack:
+        npz_path = pathlib.Path(stack.enter_context(importlib.resources.as_file(root / f"{name}.npz")))
+        json_path = stack.enter_context(importlib.resources.as_file(json_res)) if json_res.is_file() else None
+        yield npz_path, name, json_path
 
 
 def load_for(cfg):

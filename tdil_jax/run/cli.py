@@ -102,6 +102,14 @@ def explicit_overrides(args, extra: dict[str, Any] | None = None) -> dict[str, A
 
 
 def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
+    """The config a command line asks for (`configure` without the explicit fields)."""
+    return configure(args, extra)[0]
+
+
+def configure(args, extra: dict[str, Any] | None = None) -> tuple[Config, dict[str, Any]]:
+    """(The config of the preset, --config, --set and `extra`; the fields the command line set
+    itself, `explicit_overrides`)."""
+    explicit = explicit_overrides(args, extra)
     cpu = wants_cpu_preset(args)
     overrides: dict[str, Any] = {}
     if cpu:
@@ -109,7 +117,7 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
     if args.config:
         name, _ = resolve_config(args.config)
         overrides["preset"] = f"cpu+{name}" if cpu else name
-    overrides.update(explicit_overrides(args, extra))
+    overrides.update(explicit)
     cfg = make_config(args.env or args.default_env, overrides, cpu=cpu)
     if args.num_envs is not None and "updates_per_env_step" not in overrides:
         # keep a whole number of updates per iteration when only num_envs changes
@@ -117,7 +125,7 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
         g = cfg.updates_per_env_step * cfg.num_envs
         if abs(g - round(g)) > 1e-9 or round(g) < 1:
             cfg = dataclasses.replace(cfg, updates_per_env_step=1.0)
-    return cfg
+    return cfg, explicit
 
 
 # flags that set the run's config: with --resume the run's own config.json rules instead
@@ -212,6 +220,10 @@ def train_job(args, extra: dict) -> TrainJob:
     from tdil_jax.run.rundir import RunDir
 
     deadline_s = time_limit(args)   # a bad --time-limit is refused before anything is written
+    if args.resume:
+        refuse_config_flags_with_resume(args)
+    elif args.seeds is not None and args.seeds < 1:
+        raise UsageError(f"--seeds {args.seeds}: must be at least 1")
     if getattr(args, "distributed", False):
         import jax
         try:
@@ -219,18 +231,16 @@ def train_job(args, extra: dict) -> TrainJob:
         except (ValueError, RuntimeError) as e:
             raise UsageError(f"--distributed: jax.distributed.initialize() failed ({e}); launch "
                              f"under a cluster manager (see launch/slurm_sweep.sh) or drop --distributed") from None
-    if args.resume:
-        refuse_config_flags_with_resume(args)
-        rd = RunDir(args.resume)
-        cfg, (seeds, parsed), out = rd.config(args.steps, expect_algo=algorithms.resumable_methods()), rd.program(), rd.path
-    else:
-        if args.seeds is not None and args.seeds < 1:
-            raise UsageError(f"--seeds {args.seeds}: must be at least 1")
-        cfg = config_from_args(args, extra)
+    if not args.resume:
+        cfg, explicit = configure(args, extra)
         seeds = args.seeds if args.seeds is not None or args.sweep is None else 1
         parsed = None if args.sweep is None else sweep_spec.parse_sweep(args.sweep)  # refuse before compiling
         kind = f"seed{cfg.seed}" if seeds is None else f"seeds{seeds}" + ("" if parsed is None else f"-{parsed[0]}")
         out = Path(args.out or f"runs/{cfg.env}-{cfg.method}-{kind}")
+    else:   # the run's own config and program; no flag but --steps could change them (refused above)
+        rd = RunDir(args.resume)
+        cfg, (seeds, parsed), out = rd.config(args.steps, expect_algo=algorithms.resumable_methods()), rd.program(), rd.path
+        explicit = {}
     if parsed is not None:
         cfg = sweep_spec.sweep_config(cfg, *parsed)
     runs = f"{cfg.total_env_steps:,} env steps"
@@ -238,7 +248,6 @@ def train_job(args, extra: dict) -> TrainJob:
         n = seeds * (1 if parsed is None else len(parsed[1]))
         values = "" if parsed is None else f" x {parsed[0]}=" + ",".join(format_value(v) for v in parsed[1])
         runs = f"{n} runs ({seeds} seeds{values}) in one program, {cfg.total_env_steps:,} env steps each"
-    explicit = explicit_overrides(args, extra)
     env_and_demo = demos.load_for(cfg)
     check_writable(out)
     cfg, before, after = cpu_note.notes(cfg, env_and_demo[1], asked_for_cpu=getattr(args, "cpu", False),

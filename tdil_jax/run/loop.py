@@ -117,17 +117,31 @@ def _write_rows(logger, steps: int, rows: list[dict], runs: Runs) -> None:
 
 
 def _plot(out: Path, runs: Runs, plot_keys, title: str, references) -> None:
-    """learning_curve.png from metrics.jsonl (a sweep's runs labelled and banded by their value)."""
+    """learning_curve.png from metrics.jsonl (a sweep's runs labelled and banded by their value)
+    and, for a sweep of several values, learning_curve_FIELD=VALUE.png of each value's seeds."""
     rows = [r for r in RunDir(out).metrics() if "eval/return" in r]
     if not rows:
         return
-    group = None
-    if any(runs.columns):
-        label = {i: ", ".join(f"{k.split('/', 1)[1]}={v:g}" for k, v in c.items())
-                 for i, c in zip(runs.ids, runs.columns)}
-        rows, group = [{**r, "setting": label.get(r.get("seed"), "")} for r in rows], "setting"
+    labels = {i: _setting(c) for i, c in zip(runs.ids, runs.columns) if c}
+    if labels:
+        rows = [{**r, "setting": labels.get(r.get("seed"), ("", ""))[0]} for r in rows]
     plot_curves(rows, out / "learning_curve.png", x="env_steps", ys=(*plot_keys, SUCCESS_KEY),
-                title=title, reference=references, group=group)
+                title=title, reference=references, group="setting" if labels else None)
+    settings = dict(labels.values())   # label -> file name part, in the runs' order
+    for label, name in settings.items() if len(settings) > 1 else ():
+        mine = [r for r in rows if r["setting"] == label]
+        plot_curves(mine, out / f"learning_curve_{name}.png", x="env_steps",
+                    ys=("eval/normalized_return", BLIND_KEY, SUCCESS_KEY),
+                    title=f"{title}: {label}, {len({r['seed'] for r in mine})} seeds",
+                    reference={"eval/normalized_return": 1.0})
+
+
+def _setting(columns: dict) -> tuple[str, str]:
+    """A run's sweep value columns ({'sweep/beta': 0.5} or {'sweep/w/0': 1, 'sweep/w/1': 0}) as
+    (label 'beta=0.5' / 'w=1/0', file name part 'beta=0.5' / 'w=1_0')."""
+    field = next(iter(columns)).split("/")[1]
+    parts = [f"{v:g}" for v in columns.values()]
+    return f"{field}={'/'.join(parts)}", f"{field}={'_'.join(parts)}"
 
 
 def _nonfinite(rows: list[dict], metrics: dict, state, runs: Runs) -> list[tuple]:

@@ -17,10 +17,9 @@ import numpy as np
 
 from tdil_jax.config import Config, ConfigError, algorithms
 from tdil_jax.demos import load_for
-from tdil_jax.io.plots import plot_curves
 from tdil_jax.run import loop, results
 from tdil_jax.run.batching import BatchedTrainer, make_batched, placer, run_seeds, seed_keys
-from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY, plot_keys
+from tdil_jax.run.metrics import plot_keys
 from tdil_jax.run.rundir import RunDir
 from tdil_jax.run.runs import Runs, one_run
 from tdil_jax.run.sweep_spec import apply_sweep, parse_sweep, sweep_config, value_columns
@@ -71,8 +70,6 @@ def train(cfg: Config, out_dir, seeds: Optional[int] = None, sweep: Optional[str
          "device_kind": str(devs[0].device_kind), "preset": cfg.preset, "config": cfg.to_dict()},
         [dict(r) for r in runs], [res.selection] if single else res.selection, field)
     RunDir(out).write_report(report)
-    if field is not None and len(values) > 1:
-        _value_figures(cfg, out, report, field, values, seeds)
     return res, report
 
 
@@ -107,19 +104,6 @@ def _program(cfg, out: Path, seeds: Optional[int], field, values, env, demo, dev
     columns = [{} if field is None else value_columns(field, values[i // seeds]) for i in range(R)]
     return (Runs(batched.trainer, seed_of, run_ids, columns, init, batched.prefill, batched.train_chunk,
                  batched.evaluate, place), runs, out)
-
-
-def _value_figures(cfg, out: Path, report: dict, field: str, values: list, seeds: int) -> None:
-    """One figure per swept value: its seeds and their mean."""
-    ev_rows = [r for r in RunDir(out).metrics() if "eval/return" in r]
-    for v in values:
-        ids = {run["run"] for run in report["runs"] if run["value"] == v}
-        mine = [r for r in ev_rows if r["seed"] in ids]
-        if mine:
-            plot_curves(mine, out / f"learning_curve_{field}={results.format_value(v, '_')}.png", x="env_steps",
-                        ys=("eval/normalized_return", BLIND_KEY, SUCCESS_KEY),
-                        title=f"{cfg.env}: {field}={results.format_value(v)}, {seeds} seeds",
-                        reference={"eval/normalized_return": 1.0})
 
 
 def run_sweep(cfg: Config, out_dir, seeds: int = 1, sweep: Optional[str | tuple] = None, quiet: bool = False,
