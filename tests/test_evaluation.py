@@ -83,3 +83,33 @@ def test_success_rate_is_logged_selected_and_summarised():
     selection = {}
     assert update_selection(selection, row) == ["oracle", "last"]
     assert SUCCESS_KEY not in row and not any("success" in k for k in run_entry(selection, None))
+
+
+class Walking(probe.PointMass):
+    """PointMass that reports brax's `x_position` metric (0 at reset) and ends an episode
+    once x passes 0."""
+
+    def reset(self, rng):
+        return super().reset(rng).replace(metrics={"x_position": jnp.zeros(())})
+
+    def step(self, state, action):
+        s = super().step(state, action)
+        return s.replace(done=(s.obs[0] > 0.0).astype(jnp.float32), metrics={"x_position": s.obs[0]})
+
+
+def test_forward_is_x_at_each_episodes_last_step():
+    """The standing-still check's distance: x where each episode ended (its terminating step),
+    not where the env drifted afterwards; logged as eval/forward beside eval/length."""
+    env, key, E, T = Walking(), jax.random.PRNGKey(3), 3, 40
+    ev = jax.jit(make_evaluator(env, E, T, seek))(None, key)
+    for i, k in enumerate(jax.random.split(key, E)):
+        s, x, n = env.reset(k), None, 0
+        while n < T:
+            s = env.step(s, seek(None, s.obs))
+            x, n = float(s.obs[0]), n + 1
+            if float(s.done) > 0.5:
+                break
+        assert 0 < n < T and ev["length"][i] == n
+        np.testing.assert_allclose(ev["forward"][i], x, rtol=1e-6)
+    row = eval_row({**ev, "p/return": ev["return"], "p/length": ev["length"], "p/forward": ev["forward"]})
+    assert row["eval/forward"] == row["eval/p/forward"] == float(np.mean(ev["forward"]))

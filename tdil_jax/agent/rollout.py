@@ -77,7 +77,9 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
     from the same reset keys: `random_start:K` takes K random first steps instead of
     `random_steps`; `reset_noise:S` resets with `reset_envs[p.name]`, the env built with that
     noise scale (`protocol_envs`). They report `<name>/return`, `<name>/length` (and
-    `<name>/success`), no score.
+    `<name>/success`), no score. An env that reports `state.metrics["x_position"]` (brax's
+    locomotion tasks: the torso's x, 0 at reset) also gets `forward` [E]: x at each episode's
+    last step, how far it went (with `length`, the standing-still check: long and not forward).
     Returns evaluate(actor_params, key, score_params=None) -> dict of [E] arrays.
     """
     step = jax.vmap(env.step)
@@ -86,12 +88,13 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
         state = jax.vmap(reset_env.reset)(jax.random.split(key, episodes))
         zeros = jnp.zeros((episodes,))
         has_success = "success" in state.metrics  # static: the env's metrics are a fixed dict
+        has_x = "x_position" in state.metrics
         if n_random:
             shape = (n_random, episodes, env.action_size)
             noise = jax.random.uniform(jax.random.fold_in(key, RANDOM_ACTIONS), shape, minval=-1.0, maxval=1.0)
 
         def body(carry, t):
-            state, alive, ret, score, length, success = carry
+            state, alive, ret, score, length, success, x = carry
             action = policy_fn(actor_params, state.obs)
             if n_random:
                 action = jnp.where(t < n_random, noise[jnp.minimum(t, n_random - 1)], action)
@@ -101,15 +104,19 @@ def make_evaluator(env, episodes: int, episode_length: int, policy_fn,
                 score = score + alive * score_fn(score_params, nxt.obs)
             if has_success:
                 success = jnp.maximum(success, alive * nxt.metrics["success"])
+            if has_x:
+                x = jnp.where(alive > 0, nxt.metrics["x_position"], x)
             length = length + alive
             alive = alive * (1.0 - (nxt.done > 0.5))
-            return (nxt, alive, ret, score, length, success), None
+            return (nxt, alive, ret, score, length, success, x), None
 
-        carry = (state, jnp.ones((episodes,)), zeros, zeros, zeros, zeros)
-        (_, _, ret, score, length, success), _ = jax.lax.scan(body, carry, jnp.arange(episode_length))
+        carry = (state, jnp.ones((episodes,)), zeros, zeros, zeros, zeros, zeros)
+        (_, _, ret, score, length, success, x), _ = jax.lax.scan(body, carry, jnp.arange(episode_length))
         out = {"return": ret, "length": length, "score": score}
         if has_success:
             out["success"] = success
+        if has_x:
+            out["forward"] = x
         return out
 
     def evaluate(actor_params, key, score_params=None):

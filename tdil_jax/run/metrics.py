@@ -18,11 +18,14 @@ def eval_row(ev: Mapping, demo_return: Optional[float] = None) -> dict:
       ev: the evaluator's host outputs: `return` and `length` [episodes]; learners with a
         transition discriminator add `score` [episodes] (sum_j D(s', s^e_j) along each
         episode) and `expert_score` (the same sum over the demo's own next states); envs
-        with a success signal add `success` [episodes] (1 where an episode succeeded).
+        with a success signal add `success` [episodes] (1 where an episode succeeded);
+        locomotion envs add `forward` [episodes] (the torso's x at the last step).
       demo_return: the demo's mean episode return; given, the row has the normalised return.
 
     Returns:
       `eval/return`, `eval/return_std`, `eval/length`; with `success`, `eval/success_rate`;
+      with `forward`, `eval/forward` (mean distance covered: a long episode that covers
+      little is standing still);
       with a score, `eval/tdil_return`,
       `eval/expert_score` and the relative reward `eval/relative_reward` = agent / expert
       score (paper, appendix "Blind model selection"; NaN when the expert scores 0); with
@@ -34,6 +37,8 @@ def eval_row(ev: Mapping, demo_return: Optional[float] = None) -> dict:
            "eval/length": float(np.mean(ev["length"]))}
     if "success" in ev:
         row[SUCCESS_KEY] = float(np.mean(np.asarray(ev["success"]) > 0))
+    if "forward" in ev:
+        row["eval/forward"] = float(np.mean(ev["forward"]))
     if "expert_score" in ev:
         agent, expert = float(np.mean(ev["score"])), float(ev["expert_score"])
         row.update({"eval/tdil_return": agent, "eval/expert_score": expert,
@@ -44,6 +49,8 @@ def eval_row(ev: Mapping, demo_return: Optional[float] = None) -> dict:
         r = float(np.mean(ev[f"{name}/return"]))
         row.update({f"eval/{name}/return": r, f"eval/{name}/return_std": float(np.std(ev[f"{name}/return"])),
                     f"eval/{name}/length": float(np.mean(ev[f"{name}/length"]))})
+        if f"{name}/forward" in ev:
+            row[f"eval/{name}/forward"] = float(np.mean(ev[f"{name}/forward"]))
         if f"{name}/success" in ev:
             row[f"eval/{name}/success_rate"] = float(np.mean(np.asarray(ev[f"{name}/success"]) > 0))
         if demo_return is not None:
@@ -67,8 +74,10 @@ def robust_panel(protocol_specs) -> tuple[str, ...]:
 
 def plot_keys(cfg) -> tuple:
     """The learning curve's panels for `cfg`: the normalised return (beside it, under each
-    perturbed evaluation protocol), then the algorithm's own (`Algorithm.plot_keys`)."""
+    perturbed evaluation protocol), the distance covered (`eval/forward`, locomotion envs: the
+    standing-still check), then the algorithm's own (`Algorithm.plot_keys`)."""
     from tdil_jax.config import algorithms
 
     robust = robust_panel(cfg.eval_protocols)
-    return ("eval/normalized_return", *([robust] if robust else []), *algorithms.get(cfg.algo).plot_keys)
+    return ("eval/normalized_return", *([robust] if robust else []), "eval/forward",
+            *algorithms.get(cfg.algo).plot_keys)
