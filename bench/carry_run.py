@@ -47,9 +47,48 @@ def main(argv=None) -> int:
         sys.exit(f"carry_run: {dest} exists; remove it or choose another DEST")
     rd = RunDir(run)
     saved, cfg = rd.saved(), rd.config()
+    step, states = None, {}
+    if not a.selected_only:   # the train state: expert runs (any learner's selected models travel with --selected-only)
+        step, states = _newest_states(run, saved, cfg)
+
+    tmp = dest.with_name(dest.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in run.iterdir():
+        if f.name in SKIP or (f.is_dir() and f.name.startswith("run") and (f / "checkpoints").is_dir()):
+            continue
+        if f.is_dir() and f.name.startswith("best_"):   # the newest selected model at or before `step`
+            kept = sorted(int(d.name) for d in f.iterdir() if d.name.isdigit() and (step is None or int(d.name) <= step))
+            if kept:
+                shutil.copytree(f / str(kept[-1]), tmp / f.name / str(kept[-1]))
+            continue
+        (shutil.copytree if f.is_dir() else shutil.copy2)(f, tmp / f.name)
+    pols = sorted((run / "policies").iterdir(), key=lambda d: int(d.name)) if (run / "policies").is_dir() else []
+    for d in pols[-a.keep_policies:] if a.keep_policies > 0 and not a.selected_only else []:
+        shutil.copytree(d, tmp / "policies" / d.name)
+    saved["config"]["checkpoint_buffer"] = False
+    step = step if step is not None else max((int(r["env_steps"]) for r in rd.metrics() if "env_steps" in r), default=0)
+    saved["carried_from"] = {"run": str(run), "step": int(step),
+                             "note": "selected models only (bench/carry_run.py --selected-only): evaluate "
+                                     "and report read it, --resume cannot" if a.selected_only else
+                                     "checkpoint without the replay buffer (bench/carry_run.py): a "
+                                     "--resume refills the buffer with a warm-up from the restored policy"}
+    write_json(tmp / "config.json", saved)
+    for rel, (step, state) in ({} if a.selected_only else states).items():
+        light = Checkpointer(tmp / rel, keep=None)
+        light.save(step, state.replace(buffer=None))
+        light.close()
+    tmp.rename(dest)
+    size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
+    print(f"carry_run: {dest} (step {step}, {size / 1e6:.1f} MB, no replay buffer)")
+    return 0
+
+
+def _newest_states(run: Path, saved: dict, cfg):
+    """(step, {checkpoint folder: full state}) of an expert run, the same newest step in each folder."""
     if saved.get("algo") != "sac-expert":
-        sys.exit(f"carry_run: {run} was made by {saved.get('algo')!r}; only expert runs "
-                 f"(python -m tdil_jax.expert) are supported")
+        sys.exit(f"carry_run: {run} was made by {saved.get('algo')!r}; a resumable copy is made of expert "
+                 f"runs only (python -m tdil_jax.expert); --selected-only carries any run's selected models")
     from tdil_jax.agent.trainer import make_sac_trainer
 
     trainer = make_sac_trainer(cfg)
@@ -65,37 +104,7 @@ def main(argv=None) -> int:
     if len({st for st, _ in states.values()}) != 1:
         sys.exit(f"carry_run: the runs of {run} hold different newest steps "
                  f"({ {str(k): v[0] for k, v in states.items()} }); resume it until they agree")
-
-    tmp = dest.with_name(dest.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    for f in run.iterdir():
-        if f.name in SKIP or (f.is_dir() and f.name.startswith("run") and (f / "checkpoints").is_dir()):
-            continue
-        if f.is_dir() and f.name.startswith("best_"):   # the newest selected model at or before `step`
-            kept = sorted((int(d.name) for d in f.iterdir() if d.name.isdigit() and int(d.name) <= step))
-            if kept:
-                shutil.copytree(f / str(kept[-1]), tmp / f.name / str(kept[-1]))
-            continue
-        (shutil.copytree if f.is_dir() else shutil.copy2)(f, tmp / f.name)
-    pols = sorted((run / "policies").iterdir(), key=lambda d: int(d.name)) if (run / "policies").is_dir() else []
-    for d in pols[-a.keep_policies:] if a.keep_policies > 0 and not a.selected_only else []:
-        shutil.copytree(d, tmp / "policies" / d.name)
-    saved["config"]["checkpoint_buffer"] = False
-    saved["carried_from"] = {"run": str(run), "step": int(step),
-                             "note": "selected models only (bench/carry_run.py --selected-only): evaluate "
-                                     "and report read it, --resume cannot" if a.selected_only else
-                                     "checkpoint without the replay buffer (bench/carry_run.py): a "
-                                     "--resume refills the buffer with a warm-up from the restored policy"}
-    write_json(tmp / "config.json", saved)
-    for rel, (step, state) in ({} if a.selected_only else states).items():
-        light = Checkpointer(tmp / rel, keep=None)
-        light.save(step, state.replace(buffer=None))
-        light.close()
-    tmp.rename(dest)
-    size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
-    print(f"carry_run: {dest} (step {step}, {size / 1e6:.1f} MB, no replay buffer)")
-    return 0
+    return next(iter(states.values()))[0], states
 
 
 if __name__ == "__main__":

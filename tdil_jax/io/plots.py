@@ -112,7 +112,7 @@ def plot_curves(
             curves = [(s, _curve(g, x, y)) for s, g in sorted(groups.items(), key=lambda kv: str(kv[0]))]
             curves = [(s, c) for s, c in curves if c[0].size]
             if label_of is not None:
-                _grouped(ax, curves, label_of, j, y if len(panel) > 1 else None)
+                _grouped(ax, curves, label_of, j, y if len(panel) > 1 else None, sorted(set(label_of.values())))
             elif seeded:
                 if len(panel) == 1:
                     for i, (s, (xs, yv)) in enumerate(curves):
@@ -157,13 +157,13 @@ def _panel_label(panel) -> str:
     return ", ".join(p.split("/")[-1] for p in panel)
 
 
-def _grouped(ax, curves, label_of: dict, j: int, key: str | None) -> None:
-    """`plot_curves` with groups: thin lines per run in its group's colour, a band per group of
-    several runs; `key` names the metric in the labels when a panel holds several."""
-    labels = sorted({label_of[s] for s, _ in curves})
-    for g, label in enumerate(labels):
+def _grouped(ax, curves, label_of: dict, j: int, key: str | None, every: list) -> None:
+    """`plot_curves` with groups: thin lines per run in its group's colour (the same in every
+    panel: its place in `every`, all groups' labels), a band per group of several runs; `key`
+    names the metric in the labels when a panel holds several."""
+    for label in sorted({label_of[s] for s, _ in curves}):
         mine = [c for s, c in curves if label_of[s] == label]
-        color = f"C{(g + j * len(labels)) % 10}"
+        color = f"C{(every.index(label) + j * len(every)) % 10}"
         name = label if key is None else f"{_series_name(key)}, {label}"
         for i, (xs, yv) in enumerate(mine):
             ax.plot(xs, yv, color=color, lw=1.0 if len(mine) > 1 else 1.6, alpha=0.55 if len(mine) > 1 else 1.0,
