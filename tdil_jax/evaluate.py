@@ -130,8 +130,12 @@ def _main(args) -> int:
         result["successes"] = (np.asarray(ev["success"]) > 0).tolist()
         result["success_rate"] = row[SUCCESS_KEY]
         succ = f", success rate {row[SUCCESS_KEY]:.2f}"
+    fwd = ""
+    if "eval/forward" in row:   # locomotion: how far the episodes went (the standing-still check)
+        result.update(lengths=np.asarray(ev["length"]).tolist(), forward=np.asarray(ev["forward"]).tolist())
+        fwd = f", {row['eval/length']:.0f} steps and {row['eval/forward']:.1f} m forward on average"
     print(f"{cfg.env} {args.which} policy (env step {step}): return {rets.mean():.1f} ± {rets.std():.1f}{succ} "
-          f"over {args.episodes} episodes")
+          f"over {args.episodes} episodes{fwd}")
     print("returns: " + " ".join(f"{r:.1f}" for r in rets))
     for n, res in result.get("protocols", {}).items():
         print(f"  {n}: return {res['mean_return']:.1f} ± {res['std_return']:.1f} (same reset keys)")

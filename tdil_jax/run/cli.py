@@ -66,10 +66,9 @@ def wants_cpu_preset(args) -> bool:
         return False
     import jax
 
-    from tdil_jax.run.cpu_note import is_mjx_task
+    from tdil_jax.envs import PROBE_ENVS
 
-    env = args.env or args.default_env
-    return jax.default_backend() == "cpu" and is_mjx_task(env)
+    return jax.default_backend() == "cpu" and (args.env or args.default_env) not in PROBE_ENVS  # an MJX task
 
 
 def print_cpu_preset_note(args, cfg) -> None:
@@ -109,8 +108,8 @@ def config_from_args(args, extra: dict[str, Any] | None = None) -> Config:
 def configure(args, extra: dict[str, Any] | None = None) -> tuple[Config, dict[str, Any]]:
     """(The config of the preset, --config, --set and `extra`; the fields the command line set
     itself, `explicit_overrides`)."""
-    explicit = explicit_overrides(args, extra)
     cpu = wants_cpu_preset(args)
+    explicit = explicit_overrides(args, extra)
     overrides: dict[str, Any] = {}
     if cpu:
         overrides["preset"] = "cpu"
