@@ -138,10 +138,11 @@ def cpu_note(cfg: Config, obs_size: int, action_size: int, expert_next_obs, *, c
     what = "the --cpu preset" if cpu_preset else "these settings"
     if resumed:
         return (f"note: no GPU here, this is a CPU run: the whole run of {cfg.total_env_steps:,} env steps at {what} "
-                f"takes about {fmt_duration(est)} on this machine from its start (cost model, compile excluded), "
-                f"and this resume does what is left; the progress bar's ETA is measured. Carrying on.")
+                f"takes about {fmt_duration(est)} on this machine from its start (the updates' cost model: physics and "
+                f"compile excluded), and this resume does what is left; the progress bar's ETA is measured. Carrying on.")
     return (f"note: no GPU here, this is a CPU run: {cfg.total_env_steps:,} env steps at {what} would take "
-            f"about {fmt_duration(est)} on this machine (cost model, compile excluded; the progress bar's ETA "
+            f"about {fmt_duration(est)} on this machine (the updates' cost model: physics and compile excluded; "
+            f"at num_envs=1 a hopper run took 2.4x it on the 2-core development CPU; the progress bar's ETA "
             f"is measured); for a short look that ends in about 10 minutes on 2 cores: {look}. Carrying on.")
 
 
