@@ -58,10 +58,12 @@ def functions(tree) -> dict:
     return out
 
 
-def walk(root: Path, module: str, func: str) -> list[str]:
+def walk(root: Path, module: str, func: str) -> tuple[list, list, list]:
+    """(module of each step of the walk, module of each function entered, and (module, function,
+    caller) of each function entered), depth first from module:func."""
     mods = load(root)
     funcs = {m: functions(t) for m, (t, _) in mods.items()}
-    seen, seq, calls_into = set(), [], []
+    seen, seq, calls_into, records = set(), [], [], []
 
     def resolve(mod, cls, call):
         f = call.func
@@ -92,20 +94,21 @@ def walk(root: Path, module: str, func: str) -> list[str]:
                     return m, f"{f.attr}.__init__"
         return None
 
-    def visit(mod, qual):
+    def visit(mod, qual, caller=None):
         seen.add((mod, qual))
         seq.append(mod)
         calls_into.append(mod)
+        records.append((mod, qual, caller))
         node, cls = funcs[mod][qual], qual.split(".")[0] if "." in qual else None
         calls = sorted((n for n in ast.walk(node) if isinstance(n, ast.Call)), key=lambda n: (n.end_lineno, n.end_col_offset))
         for call in calls:
             target = resolve(mod, cls, call)
             if target and target not in seen and target[1] in funcs[target[0]]:
-                visit(*target)
+                visit(*target, (mod, qual))
                 seq.append(mod)   # back in the caller
 
     visit(module, func)
-    return seq, calls_into
+    return seq, calls_into, records
 
 
 def returns(seq: list[str], calls_into: list[str]) -> tuple[int, int, int]:
@@ -131,13 +134,18 @@ def main(argv=None) -> int:
     p.add_argument("--root", default=str(Path(__file__).resolve().parents[1]))
     p.add_argument("--start", default="tdil_jax.train:_main", metavar="MODULE:FUNCTION")
     p.add_argument("--verbose", action="store_true", help="print the walk's module sequence")
+    p.add_argument("--list", action="store_true", help="print each call back into a module already left")
     a = p.parse_args(argv)
     module, func = a.start.split(":")
-    seq, calls_into = walk(Path(a.root), module, func)
+    seq, calls_into, recs = walk(Path(a.root), module, func)
     n, reenter, back_all = returns(seq, calls_into)
     if a.verbose:
         collapsed = [m for i, m in enumerate(seq) if i == 0 or m != seq[i - 1]]
         print(" -> ".join(x.removeprefix("tdil_jax.") for x in collapsed))
+    if a.list:
+        for i, (m, q, c) in enumerate(recs):
+            if any(r[0] == m for r in recs[:i]) and recs[i - 1][0] != m:
+                print(f"  {c[0].removeprefix('tdil_jax.')}.{c[1]} -> {m.removeprefix('tdil_jax.')}.{q}")
     print(f"{a.start}: {n} modules; {reenter} calls back into a module already left "
           f"({back_all} counting each return into the caller's module too)")
     return 0
