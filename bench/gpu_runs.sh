@@ -1,0 +1,28 @@
+#!/bin/bash
+# Train programs side by side on the device machine and bring their run folders back in one file.
+#
+#   bash bench/gpu_runs.sh SECONDS NAME "TRAIN ARGS" [NAME "TRAIN ARGS" ...]
+#
+# Each NAME runs `python3 -m tdil_jax.train TRAIN ARGS --time-limit SECONDS --out /tmp/gpu_runs/NAME`
+# (the time limit ends it cleanly between chunks, its metrics and selected models written); all
+# run at once. The folders, each program's wall clock and the card's name are packed into
+# $OUT/runs.tar.gz (the device tool returns a few files only). Run from the repository root after
+# the install line of ../shared/tools/device-wheels.sh.
+set -u
+limit=$1; shift
+root=/tmp/gpu_runs
+mkdir -p "$root" "${OUT:-/tmp/out}"
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$root/card.txt" 2>&1
+git rev-parse --short HEAD > "$root/commit.txt" 2>/dev/null || true
+pids=()
+while [ $# -ge 2 ]; do
+  name=$1; args=$2; shift 2
+  echo "python3 -m tdil_jax.train $args --time-limit $limit --out $root/$name" > "$root/$name.command"
+  ( start=$(date +%s)
+    python3 -m tdil_jax.train $args --time-limit "$limit" --out "$root/$name" > "$root/$name.log" 2>&1
+    echo "rc=$? wall_s=$(( $(date +%s) - start ))" >> "$root/$name.log" ) &
+  pids+=($!)
+done
+wait "${pids[@]}"
+tail -n 3 "$root"/*.log
+tar -czf "${OUT:-/tmp/out}/runs.tar.gz" -C "$root" .
