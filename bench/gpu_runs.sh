@@ -5,7 +5,8 @@
 #
 # Each NAME runs `python3 -m tdil_jax.train TRAIN ARGS --time-limit SECONDS --out /tmp/gpu_runs/NAME`
 # (the time limit ends it cleanly between chunks, its metrics and selected models written); all
-# run at once. The folders, each program's wall clock and the card's name are packed into
+# run at once. The folders without their resumable states (run*/checkpoints: tens of MB, over the
+# 16 MiB a returned file may have), each program's wall clock and the card's name are packed into
 # $OUT/runs.tar.gz (the device tool returns a few files only). Run from the repository root after
 # the install line of ../shared/tools/device-wheels.sh.
 set -u
@@ -25,4 +26,5 @@ while [ $# -ge 2 ]; do
 done
 wait "${pids[@]}"
 tail -n 3 "$root"/*.log
-tar -czf "${OUT:-/tmp/out}/runs.tar.gz" -C "$root" .
+tar -czf "${OUT:-/tmp/out}/runs.tar.gz" --exclude="./*/run*/checkpoints" -C "$root" .
+ls -l "${OUT:-/tmp/out}"
