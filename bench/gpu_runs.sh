@@ -5,16 +5,20 @@
 #
 # Each NAME runs `python3 -m tdil_jax.train TRAIN ARGS --time-limit SECONDS --out /tmp/gpu_runs/NAME`
 # (the time limit ends it cleanly between chunks, its metrics and selected models written); all
-# run at once. The folders without their resumable states (run*/checkpoints: tens of MB, over the
+# run at once, each with an equal share of the GPU's memory (three at JAX's default 75 % each ran
+# out of it). The folders without their resumable states (run*/checkpoints: tens of MB, over the
 # 16 MiB a returned file may have), each program's wall clock and the card's name are packed into
 # $OUT/runs.tar.gz (the device tool returns a few files only). Run from the repository root after
-# the install line of ../shared/tools/device-wheels.sh.
+# the install line of ../shared/tools/device-wheels.sh. The working tree travels whole: with the
+# wheels it is near the tool's 64 MiB, so bench/results may have to stay behind for the call.
 set -u
 limit=$1; shift
 root=/tmp/gpu_runs
 mkdir -p "$root" "${OUT:-/tmp/out}"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$root/card.txt" 2>&1
 git rev-parse --short HEAD > "$root/commit.txt" 2>/dev/null || true
+# each JAX process would take 75 % of the GPU's memory at start: share it between the programs
+export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / max(1, $# // 2), 2))")
 pids=()
 while [ $# -ge 2 ]; do
   name=$1; args=$2; shift 2
