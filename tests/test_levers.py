@@ -68,6 +68,31 @@ def test_q_start_gate_freezes_the_temperature_and_leaves_bc_alone():
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
+def test_q_start_entropy_holds_the_entropy_at_the_target_while_gated():
+    """q_start_entropy: gated steps move the actor's entropy to SAC's target (alpha and its
+    optimiser frozen as before); open, the step is SAC's own whatever the switch."""
+    from tdil_jax.agent import levers
+    from tdil_jax.agent.sac import SAC
+
+    sac = SAC(tiny_tdil(), 2, 2)
+    s = sac.init(jax.random.PRNGKey(0))
+    obs = jax.random.normal(jax.random.PRNGKey(2), (64, 2))
+    step = jax.jit(lambda s, k, g: levers.actor_alpha_step(sac, s, obs, k, None, gate=g, hold=sac.target_entropy))
+    gap = lambda m: abs(float(m["entropy"]) - sac.target_entropy)
+    _, m0 = step(s, jax.random.PRNGKey(3), jnp.float32(0.0))
+    t = s
+    for i in range(600):
+        t, m = step(t, jax.random.PRNGKey(10 + i), jnp.float32(0.0))
+    assert gap(m) < 0.25 * gap(m0) and gap(m0) > 0.5
+    assert float(t.log_alpha) == float(s.log_alpha)
+    opened, _ = step(s, jax.random.PRNGKey(3), jnp.float32(1.0))
+    plain, _ = sac.actor_alpha_step(s, obs, jax.random.PRNGKey(3))
+    for a, b in zip(jax.tree_util.tree_leaves(opened), jax.tree_util.tree_leaves(plain)):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+    with pytest.raises(ConfigError, match="q_start_entropy"):
+        tiny_tdil(q_start_entropy=True)
+
+
 def test_q_start_keeps_alpha_at_its_initial_value_while_gated(point_demo_path):
     """The repaired warm start in a TDIL+BC program: while gated, alpha stays at init_alpha
     (before the repair it fell by the learning rate every update, to ~0 by the gate's end)."""

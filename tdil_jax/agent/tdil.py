@@ -240,7 +240,8 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         bc_in_actor = (expert.obs, expert.action, hp["bc_weight"]) if tdil.use_bc and cfg.bc_in_actor else None
         sac_state, m_a = levers.actor_alpha_step(sac, sac_state, agent.obs, k_actor, keep, alpha=alpha,
                                                  q_norm=hp["q_norm"] if tdil.use_q_norm else None,
-                                                 bc=bc_in_actor, gate=gate)
+                                                 bc=bc_in_actor, gate=gate,
+                                                 hold=sac.target_entropy if cfg.q_start_entropy else None)
         # 5-6. critic on agent batch, then on expert batch
         sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent, alpha=alpha)
         if cfg.expert_critic_step:

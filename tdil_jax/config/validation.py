@@ -68,6 +68,7 @@ def validate(c) -> None:
     need(c.relative_reward >= 0, "relative_reward", "must be >= 0 (0: the raw sum; > 0: relative)")
     need(c.fixed_alpha == -1.0 or c.fixed_alpha > 0, "fixed_alpha", "must be > 0 (or -1: learned)")
     need(c.q_start >= 0, "q_start", "must be >= 0 gradient updates (0 = off)")
+    need(not c.q_start_entropy or c.q_start > 0, "q_start_entropy", "holds the entropy while q_start gates; set q_start > 0")
     need(c.warmup_actions in ("policy", "uniform"), "warmup_actions", "known: policy, uniform")
     need(c.actor_out_scale > 0, "actor_out_scale", "must be > 0 (1: Flax's default initialisation)")
     need(c.bc_lr > 0, "bc_lr", "must be > 0")
