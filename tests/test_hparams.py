@@ -22,7 +22,7 @@ from conftest import tiny_tdil
 
 # every switch on, so every declared setting of the learner is in its program
 ALL_ON = {"sac": {}, "tdil": dict(beta=0.5, multistep_ks=(1, 2), q_norm=2.5, relative_reward=1.0, fixed_alpha=0.1,
-                           q_start=3.0, bc_own_optimizer=True),
+                           q_start=3.0, q_start_entropy=1.0, bc_own_optimizer=True),
           "bc": {}, "gail": {}, "pwil": {}}
 
 

@@ -77,7 +77,7 @@ def test_q_start_entropy_holds_the_entropy_at_the_target_while_gated():
     sac = SAC(tiny_tdil(), 2, 2)
     s = sac.init(jax.random.PRNGKey(0))
     obs = jax.random.normal(jax.random.PRNGKey(2), (64, 2))
-    step = jax.jit(lambda s, k, g: levers.actor_alpha_step(sac, s, obs, k, None, gate=g, hold=sac.target_entropy))
+    step = jax.jit(lambda s, k, g: levers.actor_alpha_step(sac, s, obs, k, None, gate=g, hold=(sac.target_entropy, jnp.float32(1.0))))
     gap = lambda m: abs(float(m["entropy"]) - sac.target_entropy)
     _, m0 = step(s, jax.random.PRNGKey(3), jnp.float32(0.0))
     t = s
@@ -85,12 +85,15 @@ def test_q_start_entropy_holds_the_entropy_at_the_target_while_gated():
         t, m = step(t, jax.random.PRNGKey(10 + i), jnp.float32(0.0))
     assert gap(m) < 0.25 * gap(m0) and gap(m0) > 0.5
     assert float(t.log_alpha) == float(s.log_alpha)
+    off, _ = levers.actor_alpha_step(sac, s, obs, jax.random.PRNGKey(3), None, gate=jnp.float32(0.0),
+                                     hold=(sac.target_entropy, jnp.float32(0.0)))
+    assert all(np.array_equal(x, y) for x, y in zip(jax.tree_util.tree_leaves(off), jax.tree_util.tree_leaves(s)))
     opened, _ = step(s, jax.random.PRNGKey(3), jnp.float32(1.0))
     plain, _ = sac.actor_alpha_step(s, obs, jax.random.PRNGKey(3))
     for a, b in zip(jax.tree_util.tree_leaves(opened), jax.tree_util.tree_leaves(plain)):
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
     with pytest.raises(ConfigError, match="q_start_entropy"):
-        tiny_tdil(q_start_entropy=True)
+        tiny_tdil(q_start_entropy=1.0)
 
 
 def test_q_start_keeps_alpha_at_its_initial_value_while_gated(point_demo_path):

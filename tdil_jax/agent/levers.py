@@ -8,8 +8,8 @@ off, the step is the paper's bit for bit (tests/test_reference_streams.py).
   q_start = N      a BC warm start: for the first N updates the actor's SAC loss (alpha log pi - Q)
                    is gated off and the temperature is frozen at its value (neither the alpha step
                    nor the entropy term acts); then the paper's loss
-  q_start_entropy  with q_start: while gated, the policy's entropy is held at SAC's target by
-                   (H - H_target)^2, H = -mean log pi, so the BC policy explores at SAC's scale
+  q_start_entropy = w  with q_start: while gated, the policy's entropy is held at SAC's target by
+                   w (H - H_target)^2, H = -mean log pi, so the BC policy explores at SAC's scale
                    and the critic sees actions around it before its gradient steers the actor
 """
 
@@ -35,8 +35,8 @@ def actor_loss(sac: SAC, actor_params, critic_params, alpha, obs, key, weights, 
                gate=None, hold=None):
     """L_pi on `obs`, each state weighted by `weights` (the actor filter's mask); `q_norm`
     (> 0) rescales it by q_norm / mean|Q|; `gate` (0 or 1) multiplies it (q_start), and while it
-    is 0, `hold` (a target entropy, q_start_entropy) adds (H - hold)^2; `bc` = (expert obs,
-    expert actions, weight) adds weight x the BC loss."""
+    is 0, `hold` = (target entropy, weight w) adds w (H - target)^2 (q_start_entropy); `bc` =
+    (expert obs, expert actions, weight) adds weight x the BC loss."""
     logp, q, (mean, log_std) = sac.actor_terms(actor_params, critic_params, obs, key)
     loss = wmean(alpha * logp - q, weights)
     if q_norm is not None:
@@ -45,7 +45,8 @@ def actor_loss(sac: SAC, actor_params, critic_params, alpha, obs, key, weights, 
     if gate is not None:
         loss = gate * loss
         if hold is not None:
-            loss = loss + (1.0 - gate) * (-wmean(logp, weights) - hold) ** 2
+            target, w = hold
+            loss = loss + (1.0 - gate) * w * (-wmean(logp, weights) - target) ** 2
     aux = policy_aux(logp, mean, log_std, weights)
     if bc is not None:
         l_bc, m_bc = sac.bc_loss(actor_params, *bc)
@@ -62,13 +63,16 @@ def actor_alpha_step(sac: SAC, s: SACState, obs, key, weights, alpha: Optional[j
     """SAC's actor step and temperature step with the levers: `alpha` (fixed) replaces exp(log
     alpha) in L_pi (log alpha is still stepped, unused); while `gate` is 0 the temperature and
     its optimiser keep their values, and so do the actor and its optimiser unless BC is inside
-    the step or `hold` holds the entropy (then the step is theirs alone)."""
+    the step or `hold`'s weight is > 0 (then the step is theirs alone)."""
     use_alpha = jnp.exp(s.log_alpha) if alpha is None else alpha
     new, loss, aux = sac.actor_step(s, lambda p, *a: actor_loss(sac, p, *a), s.critic_params, use_alpha, obs,
                                     key, weights, q_norm, bc, gate, hold)
     new = sac.alpha_step(new, aux["logp"])
     if gate is not None:
         on = gate > 0
-        frozen = ("log_alpha", "alpha_opt_state") + (("actor_params", "actor_opt_state") if bc is None and hold is None else ())
-        new = new.replace(**{f: _where_tree(on, getattr(new, f), getattr(s, f)) for f in frozen})
+        new = new.replace(**{f: _where_tree(on, getattr(new, f), getattr(s, f)) for f in ("log_alpha", "alpha_opt_state")})
+        if bc is None:
+            moves = on if hold is None else on | (hold[1] > 0)
+            new = new.replace(**{f: _where_tree(moves, getattr(new, f), getattr(s, f))
+                                 for f in ("actor_params", "actor_opt_state")})
     return new, actor_metrics(loss, jnp.exp(new.log_alpha) if alpha is None else alpha, aux)

@@ -70,6 +70,7 @@ class TDIL:
         self.use_relative = cfg.relative_reward > 0
         self.use_fixed_alpha = cfg.fixed_alpha > 0
         self.use_q_start = cfg.q_start > 0
+        self.use_q_start_entropy = cfg.q_start > 0 and cfg.q_start_entropy > 0
         self.bc_opt = adam(cfg.bc_lr) if cfg.bc_own_optimizer else None
         self.actor_template = Actor(tuple(cfg.hidden_sizes), action_size)   # BC's own optimiser's shapes
         self.obs_size, self.action_size = obs_size, action_size
@@ -241,7 +242,7 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         sac_state, m_a = levers.actor_alpha_step(sac, sac_state, agent.obs, k_actor, keep, alpha=alpha,
                                                  q_norm=hp["q_norm"] if tdil.use_q_norm else None,
                                                  bc=bc_in_actor, gate=gate,
-                                                 hold=sac.target_entropy if cfg.q_start_entropy else None)
+                                                 hold=(sac.target_entropy, hp["q_start_entropy"]) if tdil.use_q_start_entropy else None)
         # 5-6. critic on agent batch, then on expert batch
         sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent, alpha=alpha)
         if cfg.expert_critic_step:

@@ -169,9 +169,10 @@ class Config:
                          "updates; before, the actor learns from BC alone and alpha stays at its value while "
                          "D_hat and the critic learn from the BC policy's data (a BC warm start, "
                          "tdil_jax/agent/levers.py); 0: from the first update (the paper)", ("tdil",), switch=True)
-    q_start_entropy: bool = _f(False, "true (with q_start): while gated, the actor's entropy is held at SAC's "
-                               "target by (H - H_target)^2, so the BC policy's data cover actions at SAC's "
-                               "scale; false: the entropy is free while gated", static=True)
+    q_start_entropy: float = _hp(0.0, "w > 0 (with q_start): while gated, the actor's loss adds "
+                                 "w (H - H_target)^2, holding its entropy at SAC's target so the BC policy's "
+                                 "data cover actions at SAC's scale; 0: the entropy is free while gated",
+                                 ("tdil",), switch=True)
     bc_own_optimizer: bool = _f(False, "true: step 7's BC step has an Adam state of its own (learning rate "
                                 "bc_lr) instead of sharing the actor's with step 4 (the paper's code)", static=True)
     bc_lr: float = _lr(3e-4, "learning rate of BC's own Adam (bc_own_optimizer)", ("tdil",),
