@@ -20,8 +20,12 @@ PANELS = ("eval/normalized_return", "eval/random_start_20/normalized_return", "e
 
 
 def rows_of(label: str, path: Path, offset: int) -> list[dict]:
-    """The directory's evaluation rows, each labelled and its run id made unique across directories."""
-    return [{**r, "setting": label, "seed": offset + int(r.get("seed") or 0)}
+    """The directory's evaluation rows, each labelled (a sweep's value appended: one curve per
+    value) and its run id made unique across directories."""
+    def setting(r):
+        swept = [f"{k[len('sweep/'):]}={r[k]:g}" for k in sorted(r) if k.startswith("sweep/")]
+        return f"{label} ({', '.join(swept)})" if swept else label
+    return [{**r, "setting": setting(r), "seed": offset + int(r.get("run", r.get("seed")) or 0)}
             for r in RunDir(path).metrics() if "eval/return" in r]
 
 
