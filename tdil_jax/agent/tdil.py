@@ -70,7 +70,7 @@ class TDIL:
         self.use_relative = cfg.relative_reward > 0
         self.use_fixed_alpha = cfg.fixed_alpha > 0
         self.use_q_start = cfg.q_start > 0
-        self.use_q_start_entropy = cfg.q_start > 0 and cfg.q_start_entropy > 0
+        self.use_q_start_entropy = cfg.q_start > 0 and cfg.q_start_entropy > 0   # (hparams has it only then)
         self.bc_opt = adam(cfg.bc_lr) if cfg.bc_own_optimizer else None
         self.actor_template = Actor(tuple(cfg.hidden_sizes), action_size)   # BC's own optimiser's shapes
         self.obs_size, self.action_size = obs_size, action_size

@@ -172,7 +172,7 @@ class Config:
     q_start_entropy: float = _hp(0.0, "w > 0 (with q_start): while gated, the actor's loss adds "
                                  "w (H - H_target)^2, holding its entropy at SAC's target so the BC policy's "
                                  "data cover actions at SAC's scale; 0: the entropy is free while gated",
-                                 ("tdil",), switch=True)
+                                 ("tdil",), when=("q_start", "no gate to hold it in; set q_start > 0"), switch=True)
     bc_own_optimizer: bool = _f(False, "true: step 7's BC step has an Adam state of its own (learning rate "
                                 "bc_lr) instead of sharing the actor's with step 4 (the paper's code)", static=True)
     bc_lr: float = _lr(3e-4, "learning rate of BC's own Adam (bc_own_optimizer)", ("tdil",),
