@@ -6,9 +6,10 @@
 # Each NAME runs `python3 -m tdil_jax.train TRAIN ARGS --time-limit SECONDS --out /tmp/gpu_runs/NAME`
 # (the time limit ends it cleanly between chunks, its metrics and selected models written); all
 # run at once, each with an equal share of the GPU's memory (three at JAX's default 75 % each ran
-# out of it). The folders without their resumable states (run*/checkpoints: tens of MB, over the
-# 16 MiB a returned file may have), each program's wall clock and the card's name are packed into
-# $OUT/runs.tar.gz (the device tool returns a few files only). Run from the repository root after
+# out of it). Each program's folder, its log with the wall clock, and its oracle models (not the
+# resumable states, other selected models or policies/: tens of MB, over the 16 MiB a returned
+# file may have) are packed into $OUT/NAME.tar.gz, the card's name into $OUT/card.tar.gz (the
+# device tool returns 8 files at most: up to 7 programs). Run from the repository root after
 # the install line of ../shared/tools/device-wheels.sh. The working tree travels whole: with the
 # wheels it is near the tool's 64 MiB, so bench/results may have to stay behind for the call.
 set -u
@@ -30,5 +31,11 @@ while [ $# -ge 2 ]; do
 done
 wait "${pids[@]}"
 tail -n 3 "$root"/*.log
-tar -czf "${OUT:-/tmp/out}/runs.tar.gz" --exclude="./*/run*/checkpoints" -C "$root" .
+# one file per program (the tool returns 8 files of 16 MiB at most), the oracle models only
+for d in "$root"/*/; do
+  n=$(basename "$d")
+  tar -czf "${OUT:-/tmp/out}/$n.tar.gz" --exclude="./$n/run*/checkpoints" --exclude="./$n/policies" \
+      --exclude="./$n/best_blind" --exclude="./$n/best_last" --exclude="./$n/tb" -C "$root" "./$n" "./$n.log" "./$n.command"
+done
+tar -czf "${OUT:-/tmp/out}/card.tar.gz" -C "$root" ./card.txt ./commit.txt
 ls -l "${OUT:-/tmp/out}"
