@@ -1,5 +1,5 @@
 #!/bin/bash
-# Train programs side by side on the device machine and bring their run folders back in one file.
+# Train programs side by side on the device machine and bring their run folders back, a file each.
 #
 #   bash bench/gpu_runs.sh SECONDS NAME "TRAIN ARGS" [NAME "TRAIN ARGS" ...]
 #
