@@ -4,7 +4,10 @@
 #   bash bench/gpu_runs.sh SECONDS NAME "TRAIN ARGS" [NAME "TRAIN ARGS" ...]
 #
 # Each NAME runs `python3 -m tdil_jax.train TRAIN ARGS --time-limit SECONDS --out /tmp/gpu_runs/NAME`
-# (the time limit ends it cleanly between chunks, its metrics and selected models written); all
+# (the time limit ends it cleanly between chunks, its metrics and selected models written); where
+# TRAIN ARGS begins with `bench/` it is a bench script instead, `python3 ARGS --out /tmp/gpu_runs/NAME`,
+# stopped by `timeout` at SECONDS + 60 (a script without --time-limit, e.g. brax's sac.train,
+# leaves what it wrote so far); all
 # run at once, each with an equal share of the GPU's memory (three at JAX's default 75 % each ran
 # out of it). Each program's folder, its log with the wall clock, and its oracle models (not the
 # resumable states, other selected models or policies/: tens of MB, over the 16 MiB a returned
@@ -23,17 +26,20 @@ export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / max(1, $# 
 pids=()
 while [ $# -ge 2 ]; do
   name=$1; args=$2; shift 2
-  echo "python3 -m tdil_jax.train $args --time-limit $limit --out $root/$name" > "$root/$name.command"
+  if [[ $args == bench/* ]]; then cmd="timeout $(( limit + 60 )) python3 $args --out $root/$name"
+  else cmd="python3 -m tdil_jax.train $args --time-limit $limit --out $root/$name"; fi
+  echo "$cmd" > "$root/$name.command"
   ( start=$(date +%s)
-    python3 -m tdil_jax.train $args --time-limit "$limit" --out "$root/$name" > "$root/$name.log" 2>&1
+    $cmd > "$root/$name.log" 2>&1
     echo "rc=$? wall_s=$(( $(date +%s) - start ))" >> "$root/$name.log" ) &
   pids+=($!)
 done
 wait "${pids[@]}"
 tail -n 3 "$root"/*.log
 # one file per program (the tool returns 8 files of 16 MiB at most), the oracle models only
-for d in "$root"/*/; do
-  n=$(basename "$d")
+for c in "$root"/*.command; do
+  n=$(basename "$c" .command)
+  mkdir -p "$root/$n"
   tar -czf "${OUT:-/tmp/out}/$n.tar.gz" --exclude="./$n/run*/checkpoints" --exclude="./$n/policies" \
       --exclude="./$n/best_blind" --exclude="./$n/best_last" --exclude="./$n/tb" -C "$root" "./$n" "./$n.log" "./$n.command"
 done
