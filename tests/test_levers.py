@@ -133,3 +133,22 @@ def test_lever_values_are_validated():
                     (dict(fixed_alpha=0.0), "fixed_alpha"), (dict(q_start=-1.0), "q_start")):
         with pytest.raises(ConfigError, match=msg):
             tiny_tdil(**kw)
+
+
+def test_critic_layer_norm(point_demo_path):
+    """critic_layer_norm puts a LayerNorm in each critic hidden layer (the actor's tree is
+    untouched), and a TDIL+BC chunk trains with it."""
+    from tdil_jax.agent.sac import SAC
+
+    plain = SAC(tiny_tdil(), 2, 2).init(jax.random.PRNGKey(0))
+    ln = SAC(tiny_tdil(critic_layer_norm=True), 2, 2).init(jax.random.PRNGKey(0))
+    names = lambda p: {"/".join(str(getattr(k, "key", k)) for k in path)
+                       for path, _ in jax.tree_util.tree_flatten_with_path(p)[0]}
+    added = names(ln.critic_params) - names(plain.critic_params)
+    assert added and all("LayerNorm_" in n for n in added)
+    assert names(plain.critic_params) <= names(ln.critic_params)
+    assert names(ln.actor_params) == names(plain.actor_params)
+    demo = demos.load(point_demo_path, 1, obs_size=2, action_size=2)
+    tr = make_tdil_trainer(tiny_tdil(critic_layer_norm=True), demo)
+    _, m = tr.train_chunk(tr.prefill(tr.init(jax.random.PRNGKey(0))))
+    assert np.isfinite(float(m["critic_loss"])) and np.isfinite(float(m["q"]))

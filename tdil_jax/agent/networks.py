@@ -13,10 +13,13 @@ PAIR_TRUNK = "MLP_0"   # the `PairDiscriminator`'s MLP: Flax's default name, kep
 
 
 class MLP(nn.Module):
-    """ReLU MLP with a linear output layer; its Dense layers are named `layer_name(i)`."""
+    """ReLU MLP with a linear output layer; its Dense layers are named `layer_name(i)`.
+    `layer_norm`: a LayerNorm between each hidden Dense and its ReLU (off: the plain MLP,
+    param tree unchanged)."""
 
     hidden_sizes: Sequence[int]
     out_size: int
+    layer_norm: bool = False
 
     @staticmethod
     def layer_name(i: int) -> str:
@@ -25,7 +28,10 @@ class MLP(nn.Module):
     @nn.compact
     def __call__(self, x):
         for i, h in enumerate(self.hidden_sizes):
-            x = nn.relu(nn.Dense(h, name=self.layer_name(i))(x))
+            x = nn.Dense(h, name=self.layer_name(i))(x)
+            if self.layer_norm:
+                x = nn.LayerNorm(name=f"LayerNorm_{i}")(x)
+            x = nn.relu(x)
         return nn.Dense(self.out_size, name=self.layer_name(len(self.hidden_sizes)))(x)
 
 
@@ -43,15 +49,17 @@ class Actor(nn.Module):
 
 
 class TwinCritic(nn.Module):
-    """Two independent Q(s, a) MLPs; returns [..., 2]."""
+    """Two independent Q(s, a) MLPs; returns [..., 2]. `layer_norm`: LayerNorm in their hidden
+    layers (`Config.critic_layer_norm`)."""
 
     hidden_sizes: Sequence[int]
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, obs, action):
         x = jnp.concatenate([obs, action], axis=-1)
-        q1 = MLP(self.hidden_sizes, 1)(x)
-        q2 = MLP(self.hidden_sizes, 1)(x)
+        q1 = MLP(self.hidden_sizes, 1, self.layer_norm)(x)
+        q2 = MLP(self.hidden_sizes, 1, self.layer_norm)(x)
         return jnp.concatenate([q1, q2], axis=-1)
 
 

@@ -87,7 +87,7 @@ class SAC:
     def __init__(self, cfg, obs_size: int, action_size: int):
         self.obs_size, self.action_size = obs_size, action_size
         self.actor = Actor(tuple(cfg.hidden_sizes), action_size)
-        self.critic = TwinCritic(tuple(cfg.hidden_sizes))
+        self.critic = TwinCritic(tuple(cfg.hidden_sizes), layer_norm=cfg.critic_layer_norm)
         self.actor_opt = adam(cfg.actor_lr)
         self.critic_opt = adam(cfg.critic_lr)
         self.alpha_opt = adam(cfg.alpha_lr)

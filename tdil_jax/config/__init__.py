@@ -180,6 +180,9 @@ class Config:
     actor_out_scale: float = _f(1.0, "the actor's output layer's initial kernel is Flax's default times this "
                                 "(e.g. 0.01, small as in PyTorch-style inits, so the initial mean actions sit "
                                 "near 0, where tanh is not saturated); 1: Flax's default", static=True)
+    critic_layer_norm: bool = _f(False, "true: a LayerNorm between each hidden Dense and its ReLU in both "
+                                 "critics, which keeps Q from growing without bound off the data (as in "
+                                 "Ball et al. 2023, RLPD); false: plain MLPs (the paper)", static=True)
     reward_path: str = _f("faithful", "faithful | split | split_bf16 (see tdil_jax.agent.rewards)", static=True)
     relabel_every: int = _f(
         0, "0: every sampled batch is relabelled from D_hat (the reference). K > 0: amortised: "
