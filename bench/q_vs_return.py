@@ -1,0 +1,127 @@
+"""Is the critic right? The learned soft Q(s_t, a_t) of a TDIL+BC checkpoint against the soft
+Monte Carlo return of R_TDIL that its own policy collects from s_t (issue 44, the layer above).
+
+From a run's full checkpoint at `--step`: the policy samples episodes on the training env's
+form, each step's R_TDIL comes from that checkpoint's D_hat (Eq. 7, as training relabels), and
+
+    G_t = r_t + sum_{k>=1} gamma^k (r_{t+k} - alpha log pi(a_{t+k} | s_{t+k}))
+
+is what SAC's critic is trained to predict for (s_t, a_t) (its soft Bellman target). G_t is
+taken for t < T - H only (H = 500: the missing tail is at most gamma^H = 0.7 % of a value), so
+Q - G is the critic's error on the states its policy now visits, not on the buffer's.
+
+    python bench/q_vs_return.py RUN_DIR --step 25000 --episodes 4 --out q_vs_return.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tdil_jax import demos  # noqa: E402
+from tdil_jax.agent.networks import sample_action  # noqa: E402
+from tdil_jax.agent.tdil import TDIL, make_tdil_trainer  # noqa: E402
+from tdil_jax.envs import train_terminate  # noqa: E402
+from tdil_jax.io.checkpoint import Checkpointer  # noqa: E402
+from tdil_jax.run.rundir import RunDir  # noqa: E402
+from tdil_jax.run.runs import saved_state  # noqa: E402
+
+HORIZON = 500
+
+
+def measure(rd: RunDir, run: int, step: int, episodes: int, length: int) -> dict:
+    cfg = rd.run_config(rd.config(flag="q_vs_return", state=True), run)
+    env, demo = demos.load_for(cfg)
+    trainer = make_tdil_trainer(cfg, demo)
+    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.seed))
+    ck = Checkpointer(Path(rd.path) / f"run{run}" / "checkpoints", keep=None)
+    like = saved_state(cfg, abstract)
+    try:
+        state = ck.restore(step, like)
+    except ValueError:   # a run from before q_start_entropy joined the hparams (its value there: 0)
+        hp0 = {k: v for k, v in like.hparams.items() if k != "q_start_entropy"}
+        state = ck.restore(step, like.replace(hparams=hp0))
+        state = state.replace(hparams={**state.hparams, "q_start_entropy": jnp.float32(0.0)})
+    sac, t, hp = trainer.sac, state.extra, state.hparams
+    tdil = TDIL(cfg, demo.obs.shape[-1], demo.action.shape[-1])
+    if tdil.use_gail:
+        raise SystemExit("q_vs_return: the run mixes a GAIL reward (beta > 0); only R_TDIL is rebuilt here")
+    alpha = jnp.exp(state.sac.log_alpha)
+    gamma = float(cfg.gamma)
+    renv = trainer.env
+
+    def episode(key):
+        k_reset, k_run = jax.random.split(key)
+
+        def body(carry, k):
+            es, alive = carry
+            mean, log_std = sac.actor.apply(state.sac.actor_params, es.obs)
+            a, logp = sample_action(mean, log_std, k)
+            q = jnp.min(sac.critic.apply(state.sac.critic_params, es.obs, a), -1)
+            nxt = renv.step(es, a)
+            return (nxt, alive * (1.0 - nxt.done)), (es.obs, nxt.obs, logp, q, alive)
+
+        es0 = renv.reset(k_reset)
+        _, (obs, next_obs, logp, q, alive) = jax.lax.scan(body, (es0, jnp.float32(1.0)),
+                                                          jax.random.split(k_run, length))
+        return obs, next_obs, logp, q, alive
+
+    obs, next_obs, logp, q, alive = jax.jit(jax.vmap(episode))(
+        jax.random.split(jax.random.PRNGKey(1000 + run), episodes))
+    flat = next_obs.reshape(-1, next_obs.shape[-1])
+    r = np.asarray(jax.jit(lambda x: tdil.tdil_reward(t, x, hp))(flat)).reshape(q.shape)
+    logp, q, alive = (np.asarray(x) for x in (logp, q, alive))
+    a = float(alpha)
+    rows = []
+    for e in range(episodes):
+        soft = r[e] - a * logp[e]
+        g = np.zeros(length)
+        acc = 0.0                             # the soft return from t + 1 on
+        for i in range(length - 1, -1, -1):
+            g[i] = r[e, i] + gamma * acc
+            acc = soft[i] + gamma * acc
+        n = length - HORIZON
+        live = alive[e, :n] > 0
+        rows.append({"q_mean": float(q[e, :n][live].mean()), "g_mean": float(g[:n][live].mean()),
+                     "reward_per_step": float(r[e].mean()), "steps_alive": int(alive[e].sum()),
+                     "q_first": float(q[e, 0]), "g_first": float(g[0])})
+    return {"run": run, "seed": cfg.seed, "step": step, "alpha": a, "gamma": gamma,
+            "terminating": bool(train_terminate(cfg)), "episodes": rows,
+            "q_mean": float(np.mean([x["q_mean"] for x in rows])),
+            "g_mean": float(np.mean([x["g_mean"] for x in rows])),
+            "reward_per_step": float(np.mean([x["reward_per_step"] for x in rows]))}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("run_dir")
+    p.add_argument("--step", type=int, action="append", required=True, help="checkpoint step (repeatable)")
+    p.add_argument("--run", type=int, action="append", default=None, help="run index (default: all)")
+    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--out", default=None)
+    a = p.parse_args(argv)
+    rd = RunDir(a.run_dir)
+    runs = a.run if a.run is not None else [r["run"] for r in rd.runs]
+    length = rd.config(flag="q_vs_return", state=True).episode_length
+    out = {"run_dir": str(rd.path), "horizon_cut": HORIZON, "command": " ".join(sys.argv), "results": []}
+    for step in a.step:
+        for i in runs:
+            res = measure(rd, i, step, a.episodes, length)
+            out["results"].append(res)
+            print(f"step {step} run {i}: Q(s,a) {res['q_mean']:.0f}, soft MC return {res['g_mean']:.0f}, "
+                  f"R_TDIL per step {res['reward_per_step']:.1f}, alpha {res['alpha']:.3g}", flush=True)
+    if a.out:
+        Path(a.out).write_text(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
