@@ -8,7 +8,8 @@ form, each step's R_TDIL comes from that checkpoint's D_hat (Eq. 7, as training 
 
 is what SAC's critic is trained to predict for (s_t, a_t) (its soft Bellman target). G_t is
 taken for t < T - H only (H = 500: the missing tail is at most gamma^H = 0.7 % of a value), so
-Q - G is the critic's error on the states its policy now visits, not on the buffer's.
+Q - G is the critic's error on the states its policy now visits, not on the buffer's. Beside
+it, the same critic on the demo's (s, a) against the demo's discounted R_TDIL.
 
     python bench/q_vs_return.py RUN_DIR --step 25000 --episodes 4 --out q_vs_return.json
 """
@@ -93,7 +94,19 @@ def measure(rd: RunDir, run: int, step: int, episodes: int, length: int) -> dict
         rows.append({"q_mean": float(q[e, :n][live].mean()), "g_mean": float(g[:n][live].mean()),
                      "reward_per_step": float(r[e].mean()), "steps_alive": int(alive[e].sum()),
                      "q_first": float(q[e, 0]), "g_first": float(g[0])})
+    # the same critic on the demo's own pairs: Q(s_e, a_e) against the demo's discounted R_TDIL
+    q_demo = np.asarray(jnp.min(sac.critic.apply(state.sac.critic_params, jnp.asarray(demo.obs),
+                                                  jnp.asarray(demo.action)), -1))
+    r_demo = np.asarray(jax.jit(lambda x: tdil.tdil_reward(t, x, hp))(jnp.asarray(demo.next_obs)))
+    g_demo = np.zeros(len(r_demo))
+    acc = 0.0
+    for i in range(len(r_demo) - 1, -1, -1):
+        acc = r_demo[i] + gamma * acc
+        g_demo[i] = acc
+    n_demo = max(1, len(r_demo) - HORIZON)
     return {"run": run, "seed": cfg.seed, "step": step, "alpha": a, "gamma": gamma,
+            "demo": {"q_mean": float(q_demo[:n_demo].mean()), "g_mean": float(g_demo[:n_demo].mean()),
+                     "reward_per_step": float(r_demo.mean())},
             "terminating": bool(train_terminate(cfg)), "episodes": rows,
             "q_mean": float(np.mean([x["q_mean"] for x in rows])),
             "g_mean": float(np.mean([x["g_mean"] for x in rows])),
@@ -117,7 +130,8 @@ def main(argv=None) -> int:
             res = measure(rd, i, step, a.episodes, length)
             out["results"].append(res)
             print(f"step {step} run {i}: Q(s,a) {res['q_mean']:.0f}, soft MC return {res['g_mean']:.0f}, "
-                  f"R_TDIL per step {res['reward_per_step']:.1f}, alpha {res['alpha']:.3g}", flush=True)
+                  f"R_TDIL per step {res['reward_per_step']:.1f}, alpha {res['alpha']:.3g}; on the demo: "
+                  f"Q {res['demo']['q_mean']:.0f}, return {res['demo']['g_mean']:.0f}", flush=True)
     if a.out:
         Path(a.out).write_text(json.dumps(out, indent=1))
     return 0
