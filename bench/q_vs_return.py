@@ -38,12 +38,26 @@ from tdil_jax.run.runs import saved_state  # noqa: E402
 HORIZON = 500
 
 
+def soft_returns(r, logp, alpha: float, gamma: float) -> np.ndarray:
+    """G_t = r_t + sum_{k>=1} gamma^k (r_{t+k} - alpha logp_{t+k}) for every t of one episode
+    (alpha = 0: the plain discounted return)."""
+    g = np.zeros(len(r))
+    acc = 0.0                             # the soft return from t + 1 on
+    for i in range(len(r) - 1, -1, -1):
+        g[i] = r[i] + gamma * acc
+        acc = r[i] - alpha * logp[i] + gamma * acc
+    return g
+
+
 def measure(rd: RunDir, run: int, step: int, episodes: int, length: int) -> dict:
     cfg = rd.run_config(rd.config(flag="q_vs_return", state=True), run)
     env, demo = demos.load_for(cfg)
     trainer = make_tdil_trainer(cfg, demo)
     abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.seed))
     ck = Checkpointer(Path(rd.path) / f"run{run}" / "checkpoints", keep=None)
+    if step not in ck.all_steps():
+        raise SystemExit(f"q_vs_return: no checkpoint at step {step} under {ck.directory} (it has "
+                         f"{ck.all_steps()}); pass one of those to --step")
     like = saved_state(cfg, abstract)
     try:
         state = ck.restore(step, like)
@@ -83,13 +97,8 @@ def measure(rd: RunDir, run: int, step: int, episodes: int, length: int) -> dict
     a = float(alpha)
     rows = []
     for e in range(episodes):
-        soft = r[e] - a * logp[e]
-        g = np.zeros(length)
-        acc = 0.0                             # the soft return from t + 1 on
-        for i in range(length - 1, -1, -1):
-            g[i] = r[e, i] + gamma * acc
-            acc = soft[i] + gamma * acc
-        n = length - HORIZON
+        g = soft_returns(r[e], logp[e], a, gamma)
+        n = max(1, length - HORIZON)
         live = alive[e, :n] > 0
         rows.append({"q_mean": float(q[e, :n][live].mean()), "g_mean": float(g[:n][live].mean()),
                      "reward_per_step": float(r[e].mean()), "steps_alive": int(alive[e].sum()),
@@ -98,11 +107,7 @@ def measure(rd: RunDir, run: int, step: int, episodes: int, length: int) -> dict
     q_demo = np.asarray(jnp.min(sac.critic.apply(state.sac.critic_params, jnp.asarray(demo.obs),
                                                   jnp.asarray(demo.action)), -1))
     r_demo = np.asarray(jax.jit(lambda x: tdil.tdil_reward(t, x, hp))(jnp.asarray(demo.next_obs)))
-    g_demo = np.zeros(len(r_demo))
-    acc = 0.0
-    for i in range(len(r_demo) - 1, -1, -1):
-        acc = r_demo[i] + gamma * acc
-        g_demo[i] = acc
+    g_demo = soft_returns(r_demo, np.zeros_like(r_demo), 0.0, gamma)
     n_demo = max(1, len(r_demo) - HORIZON)
     return {"run": run, "seed": cfg.seed, "step": step, "alpha": a, "gamma": gamma,
             "demo": {"q_mean": float(q_demo[:n_demo].mean()), "g_mean": float(g_demo[:n_demo].mean()),
@@ -116,7 +121,8 @@ def measure(rd: RunDir, run: int, step: int, episodes: int, length: int) -> dict
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("run_dir")
-    p.add_argument("--step", type=int, action="append", required=True, help="checkpoint step (repeatable)")
+    p.add_argument("--step", type=int, action="append", default=None,
+                   help="checkpoint step (repeatable; default: run 0's newest)")
     p.add_argument("--run", type=int, action="append", default=None, help="run index (default: all)")
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--out", default=None)
@@ -124,8 +130,9 @@ def main(argv=None) -> int:
     rd = RunDir(a.run_dir)
     runs = a.run if a.run is not None else [r["run"] for r in rd.runs]
     length = rd.config(flag="q_vs_return", state=True).episode_length
+    steps = a.step or [Checkpointer(Path(rd.path) / f"run{runs[0]}" / "checkpoints", keep=None).latest_step()]
     out = {"run_dir": str(rd.path), "horizon_cut": HORIZON, "command": " ".join(sys.argv), "results": []}
-    for step in a.step:
+    for step in steps:
         for i in runs:
             res = measure(rd, i, step, a.episodes, length)
             out["results"].append(res)
