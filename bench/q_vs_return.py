@@ -49,54 +49,61 @@ def soft_returns(r, logp, alpha: float, gamma: float) -> np.ndarray:
     return g
 
 
-def measure(rd: RunDir, run: int, step: int, episodes: int, length: int) -> dict:
-    cfg = rd.run_config(rd.config(flag="q_vs_return", state=True), run)
-    env, demo = demos.load_for(cfg)
-    trainer = make_tdil_trainer(cfg, demo)
-    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.seed))
-    ck = Checkpointer(Path(rd.path) / f"run{run}" / "checkpoints", keep=None)
-    if step not in ck.all_steps():
-        raise SystemExit(f"q_vs_return: no checkpoint at step {step} under {ck.directory} (it has "
-                         f"{ck.all_steps()}); pass one of those to --step")
-    like = saved_state(cfg, abstract)
-    try:
-        state = ck.restore(step, like)
-    except ValueError:   # a run from before q_start_entropy joined the hparams (its value there: 0)
-        hp0 = {k: v for k, v in like.hparams.items() if k != "q_start_entropy"}
-        state = ck.restore(step, like.replace(hparams=hp0))
-        state = state.replace(hparams={**state.hparams, "q_start_entropy": jnp.float32(0.0)})
-    sac, t, hp = trainer.sac, state.extra, state.hparams
-    tdil = TDIL(cfg, demo.obs.shape[-1], demo.action.shape[-1])
-    if tdil.use_gail:
-        raise SystemExit("q_vs_return: the run mixes a GAIL reward (beta > 0); only R_TDIL is rebuilt here")
-    alpha = jnp.exp(state.sac.log_alpha)
-    gamma = float(cfg.gamma)
-    renv = trainer.env
+class Probe:
+    """What one run of the directory needs, built (and compiled) once for all its checkpoints."""
 
-    def episode(key):
-        k_reset, k_run = jax.random.split(key)
+    def __init__(self, rd: RunDir, run: int, episodes: int):
+        cfg = self.cfg = rd.run_config(rd.config(flag="q_vs_return", state=True), run)
+        _, self.demo = demos.load_for(cfg)
+        trainer = make_tdil_trainer(cfg, self.demo)
+        self.run, self.episodes, self.length, self.sac = run, episodes, cfg.episode_length, trainer.sac
+        self.like = saved_state(cfg, jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.seed)))
+        self.ck = Checkpointer(Path(rd.path) / f"run{run}" / "checkpoints", keep=None)
+        self.tdil = TDIL(cfg, self.demo.obs.shape[-1], self.demo.action.shape[-1])
+        if self.tdil.use_gail:
+            raise SystemExit("q_vs_return: the run mixes a GAIL reward (beta > 0); only R_TDIL is rebuilt here")
+        sac, renv, length = trainer.sac, trainer.env, cfg.episode_length
 
-        def body(carry, k):
-            es, alive = carry
-            mean, log_std = sac.actor.apply(state.sac.actor_params, es.obs)
-            a, logp = sample_action(mean, log_std, k)
-            q = jnp.min(sac.critic.apply(state.sac.critic_params, es.obs, a), -1)
-            nxt = renv.step(es, a)
-            return (nxt, alive * (1.0 - nxt.done)), (es.obs, nxt.obs, logp, q, alive)
+        def episode(actor_params, critic_params, key):
+            k_reset, k_run = jax.random.split(key)
 
-        es0 = renv.reset(k_reset)
-        _, (obs, next_obs, logp, q, alive) = jax.lax.scan(body, (es0, jnp.float32(1.0)),
-                                                          jax.random.split(k_run, length))
-        return obs, next_obs, logp, q, alive
+            def body(carry, k):
+                es, alive = carry
+                mean, log_std = sac.actor.apply(actor_params, es.obs)
+                a, logp = sample_action(mean, log_std, k)
+                q = jnp.min(sac.critic.apply(critic_params, es.obs, a), -1)
+                nxt = renv.step(es, a)
+                return (nxt, alive * (1.0 - nxt.done)), (nxt.obs, logp, q, alive)
 
-    obs, next_obs, logp, q, alive = jax.jit(jax.vmap(episode))(
-        jax.random.split(jax.random.PRNGKey(1000 + run), episodes))
-    flat = next_obs.reshape(-1, next_obs.shape[-1])
-    r = np.asarray(jax.jit(lambda x: tdil.tdil_reward(t, x, hp))(flat)).reshape(q.shape)
+            _, out = jax.lax.scan(body, (renv.reset(k_reset), jnp.float32(1.0)), jax.random.split(k_run, length))
+            return out
+
+        self.rollout = jax.jit(jax.vmap(episode, in_axes=(None, None, 0)))
+        self.reward = jax.jit(lambda t, hp, x: self.tdil.tdil_reward(t, x, hp))
+
+    def restore(self, step: int):
+        if step not in self.ck.all_steps():
+            raise SystemExit(f"q_vs_return: no checkpoint at step {step} under {self.ck.directory} (it has "
+                             f"{self.ck.all_steps()}); pass one of those to --step")
+        try:
+            return self.ck.restore(step, self.like)
+        except ValueError:   # a run from before q_start_entropy joined the hparams (its value there: 0)
+            hp0 = {k: v for k, v in self.like.hparams.items() if k != "q_start_entropy"}
+            state = self.ck.restore(step, self.like.replace(hparams=hp0))
+            return state.replace(hparams={**state.hparams, "q_start_entropy": jnp.float32(0.0)})
+
+
+def measure(probe: Probe, step: int) -> dict:
+    cfg, demo, length = probe.cfg, probe.demo, probe.length
+    state = probe.restore(step)
+    t, hp = state.extra, state.hparams
+    a, gamma = float(jnp.exp(state.sac.log_alpha)), float(cfg.gamma)
+    next_obs, logp, q, alive = probe.rollout(state.sac.actor_params, state.sac.critic_params,
+                                             jax.random.split(jax.random.PRNGKey(1000 + probe.run), probe.episodes))
+    r = np.asarray(probe.reward(t, hp, next_obs.reshape(-1, next_obs.shape[-1]))).reshape(q.shape)
     logp, q, alive = (np.asarray(x) for x in (logp, q, alive))
-    a = float(alpha)
     rows = []
-    for e in range(episodes):
+    for e in range(probe.episodes):
         g = soft_returns(r[e], logp[e], a, gamma)
         n = max(1, length - HORIZON)
         live = alive[e, :n] > 0
@@ -104,12 +111,12 @@ def measure(rd: RunDir, run: int, step: int, episodes: int, length: int) -> dict
                      "reward_per_step": float(r[e].mean()), "steps_alive": int(alive[e].sum()),
                      "q_first": float(q[e, 0]), "g_first": float(g[0])})
     # the same critic on the demo's own pairs: Q(s_e, a_e) against the demo's discounted R_TDIL
-    q_demo = np.asarray(jnp.min(sac.critic.apply(state.sac.critic_params, jnp.asarray(demo.obs),
-                                                  jnp.asarray(demo.action)), -1))
-    r_demo = np.asarray(jax.jit(lambda x: tdil.tdil_reward(t, x, hp))(jnp.asarray(demo.next_obs)))
+    q_demo = np.asarray(jnp.min(probe.sac.critic.apply(state.sac.critic_params, jnp.asarray(demo.obs),
+                                                        jnp.asarray(demo.action)), -1))
+    r_demo = np.asarray(probe.reward(t, hp, jnp.asarray(demo.next_obs)))
     g_demo = soft_returns(r_demo, np.zeros_like(r_demo), 0.0, gamma)
     n_demo = max(1, len(r_demo) - HORIZON)
-    return {"run": run, "seed": cfg.seed, "step": step, "alpha": a, "gamma": gamma,
+    return {"run": probe.run, "seed": cfg.seed, "step": step, "alpha": a, "gamma": gamma,
             "demo": {"q_mean": float(q_demo[:n_demo].mean()), "g_mean": float(g_demo[:n_demo].mean()),
                      "reward_per_step": float(r_demo.mean())},
             "terminating": bool(train_terminate(cfg)), "episodes": rows,
@@ -129,12 +136,12 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     rd = RunDir(a.run_dir)
     runs = a.run if a.run is not None else [r["run"] for r in rd.runs]
-    length = rd.config(flag="q_vs_return", state=True).episode_length
-    steps = a.step or [Checkpointer(Path(rd.path) / f"run{runs[0]}" / "checkpoints", keep=None).latest_step()]
+    probes = {i: Probe(rd, i, a.episodes) for i in runs}
+    steps = a.step or [probes[runs[0]].ck.latest_step()]
     out = {"run_dir": str(rd.path), "horizon_cut": HORIZON, "command": " ".join(sys.argv), "results": []}
     for step in steps:
         for i in runs:
-            res = measure(rd, i, step, a.episodes, length)
+            res = measure(probes[i], step)
             out["results"].append(res)
             print(f"step {step} run {i}: Q(s,a) {res['q_mean']:.0f}, soft MC return {res['g_mean']:.0f}, "
                   f"R_TDIL per step {res['reward_per_step']:.1f}, alpha {res['alpha']:.3g}; on the demo: "
