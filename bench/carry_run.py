@@ -10,8 +10,10 @@ config.json (``checkpoint_buffer`` set to false), metrics, selection and selecte
 and one checkpoint of the newest step without the buffer. `--resume` of DEST restores the
 networks, optimiser moments, temperature and step counts, and refills an empty buffer with a
 warm-up from the restored policy (`Runs.restore`): the curve goes on from the same weights,
-but it is not the exact resume that the full checkpoint gives. Expert runs only: one run, or
-R runs of one program (`bench/sac_backbone.py`: a checkpoint folder per run, run{i}/checkpoints).
+but it is not the exact resume that the full checkpoint gives. Any learner's run (an expert,
+TDIL, a baseline): one run, or R runs of one program (`--seeds`/`--sweep`, `bench/sac_backbone.py`:
+a checkpoint folder per run, run{i}/checkpoints); a TDIL run's discriminators, their targets and
+the BC optimiser travel with the networks, its amortised reward labels (in the buffer) do not.
 Each selected model (best_*/) is carried at the newest step a resume from DEST needs.
 `--selected-only` leaves the train state out: DEST is not resumable, but `python -m
 tdil_jax.evaluate DEST --which oracle` and the report read it (about 2 MB for 3 SAC runs).
@@ -48,7 +50,7 @@ def main(argv=None) -> int:
     rd = RunDir(run)
     saved, cfg = rd.saved(), rd.config()
     step, states = None, {}
-    if not a.selected_only:   # the train state: expert runs (any learner's selected models travel with --selected-only)
+    if not a.selected_only:   # the train state, without its buffer
         step, states = _newest_states(run, saved, cfg)
 
     tmp = dest.with_name(dest.name + ".partial")
@@ -85,13 +87,8 @@ def main(argv=None) -> int:
 
 
 def _newest_states(run: Path, saved: dict, cfg):
-    """(step, {checkpoint folder: full state}) of an expert run, the same newest step in each folder."""
-    if saved.get("algo") != "sac-expert":
-        sys.exit(f"carry_run: {run} was made by {saved.get('algo')!r}; a resumable copy is made of expert "
-                 f"runs only (python -m tdil_jax.expert); --selected-only carries any run's selected models")
-    from tdil_jax.agent.trainer import make_sac_trainer
-
-    trainer = make_sac_trainer(cfg)
+    """(step, {checkpoint folder: full state}) of a run, the same newest step in each folder."""
+    trainer = _trainer(saved, cfg)
     abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.seed))
     folders = [Path("checkpoints")] if (run / "checkpoints").is_dir() else sorted(
         (d.relative_to(run) for d in run.glob("run*/checkpoints")), key=lambda d: int(d.parent.name[3:]))
@@ -105,6 +102,19 @@ def _newest_states(run: Path, saved: dict, cfg):
         sys.exit(f"carry_run: the runs of {run} hold different newest steps "
                  f"({ {str(k): v[0] for k, v in states.items()} }); resume it until they agree")
     return next(iter(states.values()))[0], states
+
+
+def _trainer(saved: dict, cfg):
+    """The trainer whose state the run's checkpoints hold (its shapes only are used)."""
+    if saved.get("algo") == "sac-expert":
+        from tdil_jax.agent.trainer import make_sac_trainer
+
+        return make_sac_trainer(cfg)
+    from tdil_jax.config import algorithms
+    from tdil_jax.demos import load_for
+
+    env, demo = load_for(cfg)   # the demo sizes the discriminators' inputs and the BC batch
+    return algorithms.make_trainer(cfg, demo, env)
 
 
 if __name__ == "__main__":

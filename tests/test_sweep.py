@@ -455,6 +455,36 @@ def test_sweep_resume_from_the_command_line(sweep_dirs, point_demo_path, capsys)
     assert "4 runs (2 seeds x alpha_pos=0.9,0.99)" in capsys.readouterr().err
 
 
+def test_sweep_carried_without_buffers_resumes(batched, demo, sweep_dirs, point_demo_path, tmp_path):
+    """bench/carry_run.py on a TDIL sweep: each run's state at its newest step without the
+    buffer (networks, discriminators, optimisers, swept values unchanged), and `--resume` of the
+    copy refills the buffers and trains every run on to a longer total."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from carry_run import main as carry_run
+
+    _, killed, _ = sweep_dirs
+    carried = tmp_path / "carried"
+    assert carry_run([str(killed), str(carried)]) == 0
+    assert json.loads((carried / "config.json").read_text())["config"]["checkpoint_buffer"] is False
+    for i in range(R):
+        s1, full = _raw_checkpoint(killed / f"run{i}" / "checkpoints")
+        s2, light = _raw_checkpoint(carried / f"run{i}" / "checkpoints")
+        assert s1 == s2 == SWEEP_STEPS and len(light) < len(full)
+        kept = [v for v in full.values() if v.size < 1000]   # the buffer's arrays are the large leaves
+        assert sum(any(np.array_equal(v, w) for w in light.values() if w.shape == v.shape) for v in kept) == len(kept)
+    cfg, bt = _sweep_program(batched, point_demo_path, checkpoint_buffer=False)
+    cfg = dataclasses.replace(cfg, total_env_steps=SWEEP_STEPS + 80)
+    bt = bt._replace(trainer=bt.trainer._replace(cfg=cfg))
+    res = sweep.run_sweep(cfg, carried, seeds=2, sweep=SWEEP, quiet=True, resume=True, batched=bt,
+                          env_and_demo=(batched["tr"].env, demo))
+    assert res["env_steps"] == SWEEP_STEPS + 80
+    rows = _rows(carried)
+    assert sorted({r["env_steps"] for r in rows}) == [168, 208, 248, 288] and {r["seed"] for r in rows} == set(range(R))
+    new = [r for r in rows if r["env_steps"] > SWEEP_STEPS]
+    assert len(new) == 2 * R and np.isfinite([r["critic_loss"] for r in new]).all()
+    assert sorted({r["sweep/alpha_pos"] for r in new}) == [0.9, 0.99]
+
+
 def test_sweep_nan_guard_keeps_the_last_good_checkpoints(batched, demo, point_demo_path, tmp_path):
     """Run 2 comes back from the second chunk with a NaN critic loss: the program stops
     before checkpointing it, naming the run; every run's chunk-1 checkpoint is intact."""
