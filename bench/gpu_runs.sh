@@ -15,6 +15,9 @@
 # device tool returns 8 files at most: up to 7 programs). Run from the repository root after
 # the install line of ../shared/tools/device-wheels.sh. The working tree travels whole: with the
 # wheels it is near the tool's 64 MiB, so bench/results may have to stay behind for the call.
+# Measured (H100, 2026-12-22): four one-env SAC programs side by side (ours on halfcheetah, 3
+# seeds vmapped, and brax's sac.train for 3 seeds) wrote no evaluation past step 0 in 530 s.
+# A one-env program is bound by kernel launches: the GPU pays only for many runs in one program.
 set -u
 limit=$1; shift
 root=/tmp/gpu_runs
