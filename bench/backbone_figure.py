@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     p.add_argument("--product", action="append", metavar="LABEL=RUN_DIR")
     p.add_argument("--brax", action="append", metavar="LABEL=JSON")
     p.add_argument("--c-log", default=None, help="a shared/demos JSON with the C-physics SAC's training_log")
-    p.add_argument("--target", type=float, default=0.8)
+    p.add_argument("--target", type=float, default=0.8, help="0: no target marker")
     p.add_argument("--target-steps", type=int, default=150_000)
     a = p.parse_args(argv)
     import matplotlib
@@ -89,7 +89,8 @@ def main(argv=None) -> int:
             ax.fill_between(steps, [v.min() for v in vals], [v.max() for v in vals], alpha=0.2)
         rows.append((label, dict(zip(steps, vals))))
     ax.axhline(1.0, color="k", ls="--", lw=0.8, label=f"demo ({demo_return:.0f})")
-    ax.plot([a.target_steps], [a.target], "r*", ms=12, label=f"target {a.target} by {a.target_steps // 1000}k")
+    if a.target > 0:   # issue 44 sets one for hopper only
+        ax.plot([a.target_steps], [a.target], "r*", ms=12, label=f"target {a.target} by {a.target_steps // 1000}k")
     ax.set_xlabel("env steps")
     ax.set_ylabel("return / demo return")
     ax.set_title(f"SAC on {a.env}'s true reward")
