@@ -152,3 +152,42 @@ def test_critic_layer_norm(point_demo_path):
     tr = make_tdil_trainer(tiny_tdil(critic_layer_norm=True), demo)
     _, m = tr.train_chunk(tr.prefill(tr.init(jax.random.PRNGKey(0))))
     assert np.isfinite(float(m["critic_loss"])) and np.isfinite(float(m["q"]))
+
+
+def test_actor_states_expert_takes_the_actor_step_on_the_demo_batch(point_demo_path, monkeypatch):
+    """actor_states=expert: step 4's actor + alpha step gets the demo batch's states (the very
+    array step 6's expert critic step sees); the default gets the replay batch's. Checked at
+    trace time, by identity of the arrays the step is handed."""
+    from tdil_jax.agent import levers, tdil as tdil_mod
+    from tdil_jax.agent import buffer as buffer_lib
+
+    demo = demos.load(point_demo_path, 1, obs_size=2, action_size=2)
+    seen = {}
+    real_step, real_batch, real_sample = levers.actor_alpha_step, tdil_mod.expert_batch, buffer_lib.sample
+
+    def step(sac, s, obs, key, weights, **kw):
+        seen["obs"], seen["weights"] = obs, weights
+        return real_step(sac, s, obs, key, weights, **kw)
+
+    def batch(*a):
+        seen["expert"] = out = real_batch(*a)
+        return out
+
+    def sample(*a):
+        seen.setdefault("agent", []).append(out := real_sample(*a))
+        return out
+
+    monkeypatch.setattr(levers, "actor_alpha_step", step)
+    monkeypatch.setattr(tdil_mod, "expert_batch", batch)
+    monkeypatch.setattr(buffer_lib, "sample", sample)
+    for states in ("agent", "expert"):
+        seen.clear()
+        tr = make_tdil_trainer(tiny_tdil(actor_states=states), demo)
+        jax.eval_shape(tr.train_chunk, jax.eval_shape(tr.init, jax.random.PRNGKey(0)))
+        if states == "expert":
+            assert seen["obs"] is seen["expert"].obs
+        else:
+            assert seen["obs"] is not seen["expert"].obs
+            assert any(seen["obs"] is b.obs for b in seen["agent"])
+    with pytest.raises(ConfigError, match="actor_states"):
+        tiny_tdil(actor_states="demo")

@@ -11,6 +11,10 @@ off, the step is the paper's bit for bit (tests/test_reference_streams.py).
   q_start_entropy = w  with q_start: while gated, the policy's entropy is held at SAC's target by
                    w (H - H_target)^2, H = -mean log pi, so the BC policy explores at SAC's scale
                    and the critic sees actions around it before its gradient steers the actor
+  actor_states = expert   the actor's SAC loss on the demo batch's states instead of the replay
+                   batch's (TD3+BC takes its Q term on the data's states): the critic is trained
+                   on the demo's pairs and is about right there, far off on a fallen policy's states
+                   (bench/q_vs_return.py); the selection of states is made in tdil.py's step 4
 """
 
 from __future__ import annotations

@@ -231,15 +231,18 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         r_agent = tdil.reward(t, agent, hp, r_tdil=rt_agent)   # with a fresh R_IRL when beta > 0
         r_expert = tdil.reward(t, expert, hp, r_tdil=rt_expert)
         alpha = levers.temperature(sac_state, hp, tdil.use_fixed_alpha)   # (lever) None: SAC's own
-        # 4. actor + alpha on filtered agent states
-        keep = rewards_lib.actor_filter_mask(r_agent, r_expert, hp["actor_filter"])
+        # 4. actor + alpha on filtered agent states (lever: on the demo batch's states, unfiltered)
+        if cfg.actor_states == "expert":
+            actor_obs, keep = expert.obs, jnp.ones_like(r_expert)
+        else:
+            actor_obs, keep = agent.obs, rewards_lib.actor_filter_mask(r_agent, r_expert, hp["actor_filter"])
         gate = None
         if tdil.use_q_start:  # (lever) a BC warm start: SAC's actor loss and alpha off for q_start updates
             gate = (t.updates >= hp["q_start"]).astype(jnp.float32)
             t = t.replace(updates=t.updates + 1)
             m["actor_q_on"] = gate
         bc_in_actor = (expert.obs, expert.action, hp["bc_weight"]) if tdil.use_bc and cfg.bc_in_actor else None
-        sac_state, m_a = levers.actor_alpha_step(sac, sac_state, agent.obs, k_actor, keep, alpha=alpha,
+        sac_state, m_a = levers.actor_alpha_step(sac, sac_state, actor_obs, k_actor, keep, alpha=alpha,
                                                  q_norm=hp["q_norm"] if tdil.use_q_norm else None,
                                                  bc=bc_in_actor, gate=gate,
                                                  hold=(sac.target_entropy, hp["q_start_entropy"]) if tdil.use_q_start_entropy else None)
