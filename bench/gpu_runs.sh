@@ -4,7 +4,8 @@
 #   bash bench/gpu_runs.sh SECONDS NAME "TRAIN ARGS" [NAME "TRAIN ARGS" ...]
 #
 # Each NAME runs `python3 -m tdil_jax.train TRAIN ARGS --time-limit SECONDS --out /tmp/gpu_runs/NAME`
-# (the time limit ends it cleanly between chunks, its metrics and selected models written); where
+# (the time limit ends it cleanly between chunks, its metrics and selected models written; `timeout`
+# kills it at SECONDS + 60 should a chunk run past that, so the packing below still runs); where
 # TRAIN ARGS begins with `bench/` it is a bench script instead, `python3 ARGS --out /tmp/gpu_runs/NAME`,
 # stopped by `timeout` at SECONDS + 60 (a script without --time-limit, e.g. brax's sac.train,
 # leaves what it wrote so far); all
@@ -18,6 +19,8 @@
 # Measured (H100, 2026-12-22): four one-env SAC programs side by side (ours on halfcheetah, 3
 # seeds vmapped, and brax's sac.train for 3 seeds) wrote no evaluation past step 0 in 530 s.
 # A one-env program is bound by kernel launches: the GPU pays only for many runs in one program.
+# Measured (H100, session 25): four programs side by side took 125-165 s per 5,000-env-step chunk
+# each (two: ~60 s), so the call hit the 600 s limit first: run at most two programs per call.
 set -u
 limit=$1; shift
 root=/tmp/gpu_runs
@@ -30,7 +33,7 @@ pids=()
 while [ $# -ge 2 ]; do
   name=$1; args=$2; shift 2
   if [[ $args == bench/* ]]; then cmd="timeout $(( limit + 60 )) python3 $args --out $root/$name"
-  else cmd="python3 -m tdil_jax.train $args --time-limit $limit --out $root/$name"; fi
+  else cmd="timeout -k 10 $(( limit + 60 )) python3 -m tdil_jax.train $args --time-limit $limit --out $root/$name"; fi
   echo "$cmd" > "$root/$name.command"
   ( start=$(date +%s)
     $cmd > "$root/$name.log" 2>&1
