@@ -173,16 +173,18 @@ def _main(args, argv) -> int:
     progress = Progress(cfg.iterations, desc=f"ars {cfg.env}", quiet=args.quiet)
     progress.update(it0)
     t0 = time.time()
-    row = {}
+    row, longest_s, first = {}, 0.0, True
     try:
         while int(state.iteration) < cfg.iterations:
+            t_it = time.time()
             state, m = ars.step(state)
             it = int(state.iteration)
             row = {k: float(v) for k, v in jax.device_get(m).items()}
             if not np.all(np.isfinite(np.asarray(state.weights))):
                 raise FloatingPointError(f"ARS weights became non-finite at iteration {it}; lower "
                                          f"--set step_size (now {cfg.step_size}) and start again")
-            out_of_time = deadline is not None and time.time() - t0 >= deadline
+            next_s = max(longest_s, 0.0 if first else time.time() - t_it)
+            out_of_time = deadline is not None and time.time() - t0 + next_s >= deadline
             if it % cfg.eval_every == 0 or it == cfg.iterations or out_of_time:
                 state, e = ars.evaluate(state, jax.random.fold_in(k_eval, it))
                 row.update({k: float(v) for k, v in jax.device_get(e).items()})
@@ -192,6 +194,9 @@ def _main(args, argv) -> int:
             progress.update(it, ret=row["train/return"], **({"eval": row["eval/return"]} if "eval/return" in row else {}))
             if out_of_time:
                 break
+            if not first:   # the first iteration's time is mostly compiling
+                longest_s = max(longest_s, time.time() - t_it)
+            first = False
     finally:
         progress.close()
         logger.close()

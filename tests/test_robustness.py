@@ -250,6 +250,41 @@ def test_nan_guard_keeps_last_good_checkpoint(capsys, monkeypatch, tmp_path, poi
     ck.close()
 
 
+def test_time_limit_ends_within_the_limit(monkeypatch, tmp_path, point_demo_path):
+    """--time-limit is a wall-clock budget: the run stops at the last chunk boundary from which
+    one more chunk (timed as the longest after the compiling first) would end past it. Each chunk
+    is made to take 100 s of a fake clock; with 250 s, chunks 0 and 1 (200 s) run and chunk 2,
+    which would end at 300 s, does not (a rule that only checks after a chunk would run it)."""
+    import time as real_time
+
+    from tdil_jax.config import algorithms
+    from tdil_jax.io.checkpoint import Checkpointer
+    from tdil_jax.run import loop
+
+    clock = {"offset": 0.0}
+    monkeypatch.setattr(loop, "time", type("FakeTime", (), {
+        "time": staticmethod(lambda: real_time.time() + clock["offset"])}))
+    real = algorithms.make_trainer
+
+    def make(cfg, demo, env=None):
+        tr = real(cfg, demo, env)
+
+        def chunk(state):
+            clock["offset"] += 100.0
+            return tr.train_chunk(state)
+        return tr._replace(train_chunk=chunk)
+
+    monkeypatch.setattr(algorithms, "make_trainer", make)
+    out = tmp_path / "run"
+    assert main([*TINY, "--demo", str(point_demo_path), "--steps", "928", "--out", str(out),
+                 "--time-limit", "250"]) == 0
+    ck = Checkpointer(out / "checkpoints", keep=None)
+    assert ck.latest_step() == 528   # chunks 0 (to 328) and 1 (to 528); 928 was asked for
+    ck.close()
+    rows = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
+    assert max(r["env_steps"] for r in rows) == 528 and "eval/return" in rows[-1]
+
+
 # ------------------------------------------------------------------ fuzzing
 
 from hypothesis import given, settings  # noqa: E402

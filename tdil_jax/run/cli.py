@@ -42,7 +42,8 @@ def add_config_args(p: argparse.ArgumentParser, default_env: str = "hopper") -> 
 
 def add_time_limit_arg(p: argparse.ArgumentParser, unit: str) -> None:
     p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                   help=f"stop after the first {unit} that ends this long after the start: evaluated, "
+                   help=f"end within this many seconds of the start, at a {unit} boundary (the next {unit} "
+                        f"is timed as the longest so far; the first always runs): evaluated, "
                         f"checkpointed and summarised as at the end (--resume continues it)")
 
 

@@ -46,8 +46,9 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     metrics rows, checkpoints and selected models (tdil_jax/run/rundir.py). Each evaluation's row
     is `metrics.eval_row` (with the relative reward used for blind selection when the trainer
     scores episodes, and the return normalised by `demo_return` when given). With
-    `deadline_s`, the run stops (evaluated and checkpointed) after the first chunk that ends
-    past that many seconds; `resume=True` continues a run from its last checkpoint, bit for
+    `deadline_s`, the run stops (evaluated and checkpointed) at the last chunk boundary from
+    which the next chunk, timed as the longest one after the compiling first, would end past that
+    many seconds (the first chunk always runs); `resume=True` continues a run from its last checkpoint, bit for
     bit when the buffer was checkpointed. A non-finite metric or parameter (of any run)
     stops the program before that chunk is checkpointed (FloatingPointError). `progress`:
     (label, metric) pairs for the progress bar; `references` maps plotted keys to a dashed
@@ -69,7 +70,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     steps = last_ckpt = int(runs.take(state.env_steps, 0))
     chunk0, evals_every = _chunks_done(cfg, steps), cfg.eval_every // cfg.chunk_env_steps
     total = cfg.warmup_iterations * cfg.num_envs + cfg.num_chunks * cfg.chunk_env_steps
-    logger, history, compile_s = MetricsLogger(out, keep_until=start), [], 0.0
+    logger, history, compile_s, longest_chunk_s = MetricsLogger(out, keep_until=start), [], 0.0, 0.0
     try:
         with Progress(total, quiet=quiet) as bar:
             bar.update(steps)
@@ -86,7 +87,9 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
                 if bad:
                     _write_rows(logger, steps, rows, runs)
                     raise FloatingPointError(_nonfinite_message(bad, c, steps, ckpts, runs))
-                last = c == cfg.num_chunks - 1 or (deadline_s is not None and time.time() - t_process > deadline_s)
+                next_s = max(longest_chunk_s, time.time() - t0 if c > chunk0 else 0.0)
+                last = c == cfg.num_chunks - 1 or (
+                    deadline_s is not None and time.time() - t_process + next_s > deadline_s)
                 shown = progress
                 if (c + 1) % evals_every == 0 or last or c == chunk0:
                     for i, (row, ev) in enumerate(zip(rows, runs.evaluations(state, steps))):
@@ -102,6 +105,8 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
                 bar.update(steps, **{label: float(np.mean([r[k] for r in rows])) for label, k in shown if k in rows[0]})
                 if last:
                     break
+                if c > chunk0:   # the first chunk's time is mostly compiling
+                    longest_chunk_s = max(longest_chunk_s, time.time() - t0)
     finally:
         logger.close()
         ckpts.close()
