@@ -9,7 +9,9 @@ form, each step's R_TDIL comes from that checkpoint's D_hat (Eq. 7, as training 
 is what SAC's critic is trained to predict for (s_t, a_t) (its soft Bellman target). G_t is
 taken for t < T - H only (H = 500: the missing tail is at most gamma^H = 0.7 % of a value), so
 Q - G is the critic's error on the states its policy now visits, not on the buffer's. Beside
-it, the same critic on the demo's (s, a) against the demo's discounted R_TDIL.
+it, the same critic on the demo's (s, a) against the demo's discounted R_TDIL; and, where the
+checkpoint holds its buffer (`checkpoint_buffer=true`), the policy's log pi on the buffer's
+states, whose -alpha log pi enters the critic's target there.
 
     python bench/q_vs_return.py RUN_DIR --step 25000 --episodes 4 --out q_vs_return.json
 """
@@ -81,6 +83,21 @@ class Probe:
         self.rollout = jax.jit(jax.vmap(episode, in_axes=(None, None, 0)))
         self.reward = jax.jit(lambda t, hp, x: self.tdil.tdil_reward(t, x, hp))
 
+    def buffer_logp(self, state, rows: int = 20000) -> dict:
+        """The policy's log pi on the replay buffer's states (the soft target's next states),
+        over `rows` evenly spaced rows: all, the warm-up's, the newest 10,000 (an unwrapped
+        buffer of a full checkpoint only; {} otherwise)."""
+        n, buf = int(state.buffer.size), state.buffer
+        if n == 0 or int(buf.insert_pos) != n % buf.capacity:
+            return {}
+        idx = np.linspace(0, n - 1, min(n, rows)).astype(int)
+        mean, log_std = self.sac.actor.apply(state.sac.actor_params, buf.data.obs[idx])
+        _, logp = sample_action(mean, log_std, jax.random.PRNGKey(2000 + self.run))
+        logp, warm = np.asarray(logp), self.cfg.warmup_iterations * self.cfg.num_envs
+        return {"rows": n, "logp_mean": float(logp.mean()),
+                "logp_warmup_rows": float(logp[idx < warm].mean()) if (idx < warm).any() else None,
+                "logp_newest_10k": float(logp[idx >= n - 10000].mean())}
+
     def restore(self, step: int):
         if step not in self.ck.all_steps():
             raise SystemExit(f"q_vs_return: no checkpoint at step {step} under {self.ck.directory} (it has "
@@ -109,6 +126,7 @@ def measure(probe: Probe, step: int) -> dict:
         live = alive[e, :n] > 0
         rows.append({"q_mean": float(q[e, :n][live].mean()), "g_mean": float(g[:n][live].mean()),
                      "reward_per_step": float(r[e].mean()), "steps_alive": int(alive[e].sum()),
+                     "logp_mean": float(logp[e][alive[e] > 0].mean()),
                      "q_first": float(q[e, 0]), "g_first": float(g[0])})
     # the same critic on the demo's own pairs: Q(s_e, a_e) against the demo's discounted R_TDIL
     q_demo = np.asarray(jnp.min(probe.sac.critic.apply(state.sac.critic_params, jnp.asarray(demo.obs),
@@ -116,13 +134,19 @@ def measure(probe: Probe, step: int) -> dict:
     r_demo = np.asarray(probe.reward(t, hp, jnp.asarray(demo.next_obs)))
     g_demo = soft_returns(r_demo, np.zeros_like(r_demo), 0.0, gamma)
     n_demo = max(1, len(r_demo) - HORIZON)
-    return {"run": probe.run, "seed": cfg.seed, "step": step, "alpha": a, "gamma": gamma,
+    out = {"run": probe.run, "seed": cfg.seed, "step": step, "alpha": a, "gamma": gamma,
             "demo": {"q_mean": float(q_demo[:n_demo].mean()), "g_mean": float(g_demo[:n_demo].mean()),
                      "reward_per_step": float(r_demo.mean())},
             "terminating": bool(train_terminate(cfg)), "episodes": rows,
             "q_mean": float(np.mean([x["q_mean"] for x in rows])),
             "g_mean": float(np.mean([x["g_mean"] for x in rows])),
-            "reward_per_step": float(np.mean([x["reward_per_step"] for x in rows]))}
+            "reward_per_step": float(np.mean([x["reward_per_step"] for x in rows])),
+            # the soft target's entropy term per step on the visited states: -alpha log pi
+            "entropy_term_per_step": -a * float(np.mean([x["logp_mean"] for x in rows]))}
+    buffer_logp = probe.buffer_logp(state)
+    if buffer_logp:
+        out["buffer"] = {**buffer_logp, "entropy_term_per_step": -a * buffer_logp["logp_mean"]}
+    return out
 
 
 def main(argv=None) -> int:
@@ -144,8 +168,11 @@ def main(argv=None) -> int:
             res = measure(probes[i], step)
             out["results"].append(res)
             print(f"step {step} run {i}: Q(s,a) {res['q_mean']:.0f}, soft MC return {res['g_mean']:.0f}, "
-                  f"R_TDIL per step {res['reward_per_step']:.1f}, alpha {res['alpha']:.3g}; on the demo: "
-                  f"Q {res['demo']['q_mean']:.0f}, return {res['demo']['g_mean']:.0f}", flush=True)
+                  f"R_TDIL per step {res['reward_per_step']:.1f}, alpha {res['alpha']:.3g}, "
+                  f"-alpha log pi per step {res['entropy_term_per_step']:.1f}; on the demo: "
+                  f"Q {res['demo']['q_mean']:.0f}, return {res['demo']['g_mean']:.0f}"
+                  + (f"; log pi on the buffer's states {res['buffer']['logp_mean']:.1f}" if "buffer" in res else ""),
+                  flush=True)
     if a.out:
         Path(a.out).write_text(json.dumps(out, indent=1))
     return 0

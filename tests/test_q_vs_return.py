@@ -29,7 +29,8 @@ def test_q_vs_return_reads_a_checkpoint(tmp_path, point_demo_path):
 
     run = tmp_path / "run"
     assert train(["--env", "point", "--demo", str(point_demo_path), "--seeds", "2", "--steps", "400",
-                  "--out", str(run), "--quiet", *tiny_cli(checkpoint_every=400)]) == 0
+                  "--out", str(run), "--quiet", *tiny_cli(checkpoint_every=400),
+                  "--set", "checkpoint_buffer=true"]) == 0
     out = tmp_path / "q.json"
     assert q_vs_return([str(run), "--episodes", "1", "--out", str(out)]) == 0   # the newest checkpoint
     res = json.loads(out.read_text())["results"]
@@ -38,5 +39,10 @@ def test_q_vs_return_reads_a_checkpoint(tmp_path, point_demo_path):
     for x in res:
         assert np.isfinite([x["q_mean"], x["g_mean"], x["demo"]["q_mean"], x["demo"]["g_mean"]]).all()
         assert x["reward_per_step"] >= 0          # R_TDIL is a sum of probabilities
+        buf = x["buffer"]                          # log pi on the checkpointed buffer's states
+        assert buf["rows"] > 0 and np.isfinite([buf["logp_mean"], buf["logp_newest_10k"]]).all()
+        assert np.isclose(buf["entropy_term_per_step"], -x["alpha"] * buf["logp_mean"])
+        assert np.isclose(x["entropy_term_per_step"],
+                          -x["alpha"] * np.mean([e["logp_mean"] for e in x["episodes"]]))
     with pytest.raises(SystemExit, match="no checkpoint at step 1 "):
         q_vs_return([str(run), "--step", "1"])
