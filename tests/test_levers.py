@@ -191,3 +191,31 @@ def test_actor_states_expert_takes_the_actor_step_on_the_demo_batch(point_demo_p
             assert any(seen["obs"] is b.obs for b in seen["agent"])
     with pytest.raises(ConfigError, match="actor_states"):
         tiny_tdil(actor_states="demo")
+
+
+def test_critic_entropy_false_takes_the_entropy_term_out_of_both_critic_targets(point_demo_path, monkeypatch):
+    """critic_entropy=false: steps 5 and 6 (agent and expert critic steps) get a temperature of
+    exactly 0 for their target, r + gamma Q'; the default hands them SAC's own (None) or the
+    learner's. Checked at trace time on the temperature each critic step is handed."""
+    from tdil_jax.agent import sac as sac_mod
+
+    demo = demos.load(point_demo_path, 1, obs_size=2, action_size=2)
+    seen = []
+    real = sac_mod.SAC.critic_step
+
+    def critic_step(self, sac, batch, key, hp, reward=None, alpha=None):
+        seen.append(alpha)
+        return real(self, sac, batch, key, hp, reward=reward, alpha=alpha)
+
+    monkeypatch.setattr(sac_mod.SAC, "critic_step", critic_step)
+    for on in (True, False):
+        seen.clear()
+        tr = make_tdil_trainer(tiny_tdil(critic_entropy=on), demo)
+        jax.eval_shape(tr.train_chunk, jax.eval_shape(tr.init, jax.random.PRNGKey(0)))
+        assert len(seen) >= 2                       # the agent's and the expert's critic steps
+        if on:
+            assert all(a is None for a in seen)
+        else:
+            assert all(isinstance(a, float) and a == 0.0 for a in seen)   # a constant, not a tracer
+    with pytest.raises(ConfigError, match="critic_entropy"):
+        tiny_tdil(critic_entropy=False, algo="gail")

@@ -15,6 +15,10 @@ off, the step is the paper's bit for bit (tests/test_reference_streams.py).
                    batch's (TD3+BC takes its Q term on the data's states): the critic is trained
                    on the demo's pairs and is about right there, far off on a fallen policy's states
                    (bench/q_vs_return.py); the selection of states is made in tdil.py's step 4
+  critic_entropy = false   the critics' target without SAC's -alpha log pi' term (made in tdil.py's
+                   steps 5-6): with actor_states=expert the policy is near-deterministic off the
+                   demo, so that term is -100s per step on the buffer's states and, as alpha climbs,
+                   outweighs R_TDIL in Q (bench/results/hopper_textbook_levers/q_vs_return/)
 """
 
 from __future__ import annotations

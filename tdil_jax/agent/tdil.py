@@ -246,10 +246,11 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
                                                  q_norm=hp["q_norm"] if tdil.use_q_norm else None,
                                                  bc=bc_in_actor, gate=gate,
                                                  hold=(sac.target_entropy, hp["q_start_entropy"]) if tdil.use_q_start_entropy else None)
-        # 5-6. critic on agent batch, then on expert batch
-        sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent, alpha=alpha)
+        # 5-6. critic on agent batch, then on expert batch (lever: no entropy term in their target)
+        alpha_y = alpha if cfg.critic_entropy else 0.0
+        sac_state, m_c = sac.critic_step(sac_state, agent, k_critic, hp, reward=r_agent, alpha=alpha_y)
         if cfg.expert_critic_step:
-            sac_state, m_ce = sac.critic_step(sac_state, expert, k_critic_e, hp, reward=r_expert, alpha=alpha)
+            sac_state, m_ce = sac.critic_step(sac_state, expert, k_critic_e, hp, reward=r_expert, alpha=alpha_y)
             m["expert_critic_loss"] = m_ce["critic_loss"]
         # 7. BC (in step 4's loss instead with the bc_in_actor lever)
         if tdil.use_bc and not cfg.bc_in_actor:

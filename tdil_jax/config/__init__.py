@@ -183,6 +183,9 @@ class Config:
     critic_layer_norm: bool = _f(False, "true: a LayerNorm between each hidden Dense and its ReLU in both "
                                  "critics, which keeps Q from growing without bound off the data (as in "
                                  "Ball et al. 2023, RLPD); false: plain MLPs (the paper)", static=True)
+    critic_entropy: bool = _f(True, "true: the critics' soft target r + gamma (Q' - alpha log pi') (SAC, the "
+                              "paper); false: r + gamma Q', the entropy term in the actor's loss only (Yu et al. "
+                              "2022, 'Do you need the entropy reward (in practice)?')", static=True)
     actor_states: str = _f("agent", "the states step 4's SAC actor loss (alpha log pi - Q) is taken on: agent "
                            "(the replay batch's, the paper) | expert (the demo batch's, where the critic has "
                            "seen the demonstrator's actions; the actor filter does not apply)", static=True)

@@ -73,6 +73,7 @@ def validate(c) -> None:
     need(c.warmup_actions in ("policy", "uniform"), "warmup_actions", "known: policy, uniform")
     need(c.actor_states in ("agent", "expert"), "actor_states", "known: agent (the paper), expert")
     need(c.actor_states == "agent" or c.algo == "tdil", "actor_states", "applies to TDIL's actor step (--algo tdil)")
+    need(c.critic_entropy or c.algo == "tdil", "critic_entropy", "applies to TDIL's critic steps (--algo tdil)")
     need(c.actor_out_scale > 0, "actor_out_scale", "must be > 0 (1: Flax's default initialisation)")
     need(c.bc_lr > 0, "bc_lr", "must be > 0")
     need(not c.bc_own_optimizer or c.algo == "tdil", "bc_own_optimizer", "applies to TDIL's BC step (--algo tdil)")
