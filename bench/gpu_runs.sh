@@ -19,8 +19,8 @@
 # Measured (H100, 2026-12-22): four one-env SAC programs side by side (ours on halfcheetah, 3
 # seeds vmapped, and brax's sac.train for 3 seeds) wrote no evaluation past step 0 in 530 s.
 # A one-env program is bound by kernel launches: the GPU pays only for many runs in one program.
-# Measured (H100, session 25): four programs side by side took 125-165 s per 5,000-env-step chunk
-# each (two: ~60 s), so the call hit the 600 s limit first; one program alone (hopper, 12 runs)
+# Measured (H100, session 25): four programs side by side took 164-175 s per 5,000-env-step chunk
+# each (two: 70-100 s, one alone: 25-35 s), so the call hit the 600 s limit first; one program alone (hopper, 12 runs)
 # did 40k env steps in 369 s with compile. Put the runs in one program (--seeds, --sweep) if you can.
 set -u
 limit=$1; shift
