@@ -110,3 +110,26 @@ def test_config_flag_names_and_files(tmp_path):
                        (str(tmp_path / "nope.yaml"), "does not exist")):
         with pytest.raises(ConfigError, match=match):
             _cli_config(["--env", "point", "--config", bad])
+
+
+def test_cpu_default_is_the_measured_tdil_bc_setting():
+    """On a CPU, `python -m tdil_jax.train --env hopper` is the setting of the committed hopper
+    long run (issue 44, point 3) in every field that shapes learning; its TDIL levers go to
+    TDIL+BC alone, yield to --set, and never to a named --config."""
+    import json
+    from pathlib import Path
+
+    from tdil_jax.config.presets import CPU_TDIL_BC
+
+    run = Path(__file__).resolve().parents[1] / "bench/results/hopper_long/hopper/tdil_ae/config.json"
+    measured = json.loads(run.read_text())["config"]
+    c = _cli_config(["--env", "hopper"])[0].to_dict()
+    bookkeeping = {"total_env_steps", "preset", "checkpoint_every", "keep_checkpoints", "checkpoint_buffer",
+                   "num_seeds", "seed", "eval_protocols"}
+    differ = {k: (c[k], measured[k]) for k in c if k in measured and k not in bookkeeping and c[k] != measured[k]}
+    assert not differ, differ
+    for argv in (["--set", "algo=bc"], ["--set", "variant=tdil+irl"], ["--cpu", "--config", "reference"]):
+        other = _cli_config(["--env", "hopper", *argv])[0]
+        assert all(getattr(other, k) != v for k, v in CPU_TDIL_BC.items()), argv
+    c = _cli_config(["--env", "hopper", "--set", "q_norm=0", "--set", "actor_states=agent"])[0]
+    assert (c.q_norm, c.actor_states, c.q_start, c.critic_layer_norm) == (0.0, "agent", 10_000, True)

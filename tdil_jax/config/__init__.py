@@ -25,7 +25,7 @@ from typing import Any, Mapping
 
 from tdil_jax.config import algorithms
 from tdil_jax.config.algorithms import LEARNERS
-from tdil_jax.config.presets import CPU_PRESET, PRESETS
+from tdil_jax.config.presets import CPU_PRESET, CPU_TDIL_BC, PRESETS
 from tdil_jax.config.named import CONFIG_DIR, named_configs, resolve_config  # noqa: F401  (re-exported)
 from tdil_jax.config.validation import REWARD_PATHS, ConfigError, default_multistep_weights, validate  # noqa: F401
 
@@ -312,9 +312,11 @@ def coerce(name: str, value: Any) -> Any:
         raise ConfigError(f"config field '{name}': {value!r} is not a valid {tname}") from None
 
 
-def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None, *, cpu: bool = False) -> Config:
+def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None, *, cpu: bool = False,
+                tdil_levers: bool | None = None) -> Config:
     """The preset for `env` (with `CPU_PRESET` over it if `cpu`) and `overrides` applied
-    (values coerced and validated)."""
+    (values coerced and validated). With `tdil_levers` (default: `cpu`) a TDIL+BC run also takes
+    `CPU_TDIL_BC` for the fields `overrides` leaves unset; the CLI turns it off under --config."""
     from tdil_jax.envs import KNOWN_ENVS
 
     if env not in KNOWN_ENVS:
@@ -322,6 +324,10 @@ def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None,
     values: dict[str, Any] = {"env": env, **PRESETS.get(env, {}), **(CPU_PRESET if cpu else {})}
     for k, v in (overrides or {}).items():
         values[k] = coerce(k, v)
+    fields = {f.name: f.default for f in dataclasses.fields(Config)}
+    tdil_bc = values.get("algo", fields["algo"]) == "tdil" and values.get("variant", fields["variant"]) == "tdil+bc"
+    if (cpu if tdil_levers is None else tdil_levers) and tdil_bc:
+        values.update({k: coerce(k, v) for k, v in CPU_TDIL_BC.items() if k not in (overrides or {})})
     return Config(**values)
 
 

@@ -32,18 +32,32 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 # Settings affordable on a CPU of a few cores (`--cpu`, issue #22), applied over the env's
-# preset. Each differs from the reference (docs/DESIGN.md §1-7) for throughput only (reasons beside each
-# field; the measured speed and learning curve: bench/results/hopper_cpu/).
+# preset: the SAC backbone at the textbook sizes of issue 44 (docs/BACKBONE.md), shared by every
+# learner so that TDIL+BC and its baselines are compared on one backbone. Each field's reason is
+# beside it; the measured curves: bench/results/hopper_long/, halfcheetah_long/, sac_backbone/.
 CPU_PRESET: dict[str, Any] = dict(
     total_env_steps=200_000,
-    num_envs=4,                      # ref. 1: four envs per iteration amortise the env-step overhead
+    num_envs=1,                      # as the reference: one env, one update per env step
     updates_per_env_step=1.0,        # as the reference
-    batch_size=64,                   # ref. 256: SAC and D updates 4x cheaper
+    batch_size=256,                  # as the reference (issue 44: batch 64 and 4 envs slowed SAC on hopper)
     hidden_sizes=(256, 256),         # ref. 3x256: the shipped demos' experts used 2x256; half the SAC cost
     disc_hidden_sizes=(128, 128),    # ref. 3x256: one 128x128 matmul per (s', s_e) pair, ~8x cheaper reward
     reward_path="split_bf16",        # bf16 hidden matmuls: 2x fp32 on an avx512_bf16 CPU, within 2 % of faithful;
                                      # the train CLI measures split against it and keeps the faster (cpu_note)
-    relabel_every=2_500,             # amortised R_TDIL: stored at insert; buffer + demo relabelled every 10k env steps
+    relabel_every=10_000,            # amortised R_TDIL: stored at insert; buffer + demo relabelled every 10k env steps
     buffer_size=200_000,             # ref. 1e6: the run's length, so nothing is dropped either way
-    warmup_steps=2000, chunk_env_steps=5000, eval_every=10_000, eval_episodes=5, checkpoint_every=20_000,
+    warmup_steps=5000,               # ref. 2000: the C-physics experts' SAC's 5,000 ...
+    warmup_actions="uniform",        # ... uniform random actions (docs/BACKBONE.md: ahead of the policy's warm-up)
+    chunk_env_steps=5000, eval_every=10_000, eval_episodes=5, checkpoint_every=20_000,
+)
+
+# TDIL+BC's levers on the CPU preset (issue 44, point 3: each beats BC at equal steps and seeds on
+# hopper and halfcheetah, bench/results/hopper_long/ and halfcheetah_long/; none of them is the
+# paper's, `--config reference` has none). Applied by `make_config(..., cpu=True)` to --algo tdil
+# --variant tdil+bc only, and not under a named --config; every field can be set back with --set.
+CPU_TDIL_BC: dict[str, Any] = dict(
+    q_start=10_000,                  # a BC warm start: SAC's actor loss and alpha enter after 10k updates
+    q_norm=2.5,                      # the actor's Q term scaled to 2.5 / mean|Q| (TD3+BC's lambda), so BC is not swamped
+    critic_layer_norm=True,          # LayerNorm critics (RLPD): Q stays bounded off the data
+    actor_states="expert",           # the actor's SAC loss on the demo batch's states, where the critic saw the demo
 )

@@ -118,7 +118,8 @@ def configure(args, extra: dict[str, Any] | None = None) -> tuple[Config, dict[s
         name, _ = resolve_config(args.config)
         overrides["preset"] = f"cpu+{name}" if cpu else name
     overrides.update(explicit)
-    cfg = make_config(args.env or args.default_env, overrides, cpu=cpu)
+    # TDIL+BC's CPU levers (presets.CPU_TDIL_BC) only where no --config names a setting of its own
+    cfg = make_config(args.env or args.default_env, overrides, cpu=cpu, tdil_levers=cpu and not args.config)
     if args.num_envs is not None and "updates_per_env_step" not in overrides:
         # keep a whole number of updates per iteration when only num_envs changes
         import dataclasses

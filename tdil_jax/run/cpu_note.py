@@ -22,8 +22,9 @@ import jax.numpy as jnp
 from tdil_jax.config import algorithms
 from tdil_jax.config import Config
 
-# the `--cpu` short look, meant to finish in about 10 minutes on an idle 2-core CPU; measured:
-# 14 min while the 2 cores were shared with other jobs (bench/results/hopper_cpu/short_look.json)
+# the `--cpu` short look: past the CPU preset's BC warm start (TDIL+BC's Q term enters at 15k env
+# steps), priced in the note by the same cost model (at the older batch-64, 4-env preset it took
+# 14 min on 2 shared cores: bench/results/hopper_cpu/short_look.json)
 SHORT_LOOK_STEPS = 30_000
 
 
@@ -135,6 +136,9 @@ def cpu_note(cfg: Config, obs_size: int, action_size: int, expert_next_obs, *, c
     rates = measured_rates(cfg, obs_size, expert_next_obs if n else jnp.zeros((1, obs_size)))
     est = estimate_seconds(cfg, obs_size, action_size, n, rates)
     look = f"python -m tdil_jax.train --env {cfg.env} --cpu --steps {SHORT_LOOK_STEPS}"
+    from tdil_jax.config import make_config
+    look_cfg = make_config(cfg.env, {"algo": cfg.algo, "total_env_steps": SHORT_LOOK_STEPS}, cpu=True)
+    look_s = estimate_seconds(look_cfg, obs_size, action_size, n, rates)
     what = "the --cpu preset" if cpu_preset else "these settings"
     if resumed:
         return (f"note: no GPU here, this is a CPU run: the whole run of {cfg.total_env_steps:,} env steps at {what} "
@@ -143,7 +147,7 @@ def cpu_note(cfg: Config, obs_size: int, action_size: int, expert_next_obs, *, c
     return (f"note: no GPU here, this is a CPU run: {cfg.total_env_steps:,} env steps at {what} would take "
             f"about {fmt_duration(est)} on this machine (the updates' cost model: physics and compile excluded; "
             f"at num_envs=1 a hopper run took 2.4x it on the 2-core development CPU; the progress bar's ETA "
-            f"is measured); for a short look that ends in about 10 minutes on 2 cores: {look}. Carrying on.")
+            f"is measured); for a short look (about {fmt_duration(look_s)} by the same model): {look}. Carrying on.")
 
 
 def faster_reward_path(cfg: Config, obs_size: int, expert_next_obs, margin: float = 1.1) -> tuple[str, dict]:
