@@ -53,8 +53,9 @@ CPU_PRESET: dict[str, Any] = dict(
 
 # TDIL+BC's levers on the CPU preset (issue 44, point 3: together ahead of BC at equal steps and
 # seeds on hopper to 185k and halfcheetah to 100k, bench/results/hopper_long/ and halfcheetah_long/,
-# not on walker2d; none of them is the paper's, `--config reference` has none). Applied by `make_config(..., cpu=True)` to --algo tdil
-# --variant tdil+bc only, and not under a named --config; every field can be set back with --set.
+# not on walker2d; none of them is the paper's, `--config reference` has none). Applied by
+# `make_config(..., cpu=True)` to --algo tdil --variant tdil+bc only, and not under a named
+# --config; every field can be set back with --set.
 CPU_TDIL_BC: dict[str, Any] = dict(
     q_start=10_000,                  # a BC warm start: SAC's actor loss and alpha enter after 10k updates
     q_norm=2.5,                      # the actor's Q term scaled to 2.5 / mean|Q| (TD3+BC's lambda), so BC is not swamped
