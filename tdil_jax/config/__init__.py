@@ -322,12 +322,14 @@ def make_config(env: str = "hopper", overrides: Mapping[str, Any] | None = None,
     if env not in KNOWN_ENVS:
         raise ConfigError(f"unknown environment {env!r}; known: {', '.join(KNOWN_ENVS)}")
     values: dict[str, Any] = {"env": env, **PRESETS.get(env, {}), **(CPU_PRESET if cpu else {})}
-    for k, v in (overrides or {}).items():
+    overrides = overrides or {}
+    for k, v in overrides.items():
         values[k] = coerce(k, v)
-    fields = {f.name: f.default for f in dataclasses.fields(Config)}
-    tdil_bc = values.get("algo", fields["algo"]) == "tdil" and values.get("variant", fields["variant"]) == "tdil+bc"
+    default = Config.__dataclass_fields__
+    tdil_bc = (values.get("algo", default["algo"].default) == "tdil"
+               and values.get("variant", default["variant"].default) == "tdil+bc")
     if (cpu if tdil_levers is None else tdil_levers) and tdil_bc:
-        values.update({k: coerce(k, v) for k, v in CPU_TDIL_BC.items() if k not in (overrides or {})})
+        values.update({k: coerce(k, v) for k, v in CPU_TDIL_BC.items() if k not in overrides})
     return Config(**values)
 
 

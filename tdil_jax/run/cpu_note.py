@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from tdil_jax.config import algorithms
-from tdil_jax.config import Config
+from tdil_jax.config import Config, make_config
 
 # the `--cpu` short look: past the CPU preset's BC warm start (TDIL+BC's Q term enters at 15k env
 # steps), priced in the note by the same cost model (at the older batch-64, 4-env preset it took
@@ -135,15 +135,14 @@ def cpu_note(cfg: Config, obs_size: int, action_size: int, expert_next_obs, *, c
     n = int(expert_next_obs.shape[0]) if algorithms.get(cfg.algo).reward_path else 0   # pairs through D
     rates = measured_rates(cfg, obs_size, expert_next_obs if n else jnp.zeros((1, obs_size)))
     est = estimate_seconds(cfg, obs_size, action_size, n, rates)
-    look = f"python -m tdil_jax.train --env {cfg.env} --cpu --steps {SHORT_LOOK_STEPS}"
-    from tdil_jax.config import make_config
-    look_cfg = make_config(cfg.env, {"algo": cfg.algo, "total_env_steps": SHORT_LOOK_STEPS}, cpu=True)
-    look_s = estimate_seconds(look_cfg, obs_size, action_size, n, rates)
     what = "the --cpu preset" if cpu_preset else "these settings"
     if resumed:
         return (f"note: no GPU here, this is a CPU run: the whole run of {cfg.total_env_steps:,} env steps at {what} "
                 f"takes about {fmt_duration(est)} on this machine from its start (the updates' cost model: physics and "
                 f"compile excluded), and this resume does what is left; the progress bar's ETA is measured. Carrying on.")
+    look = f"python -m tdil_jax.train --env {cfg.env} --cpu --steps {SHORT_LOOK_STEPS}"
+    look_cfg = make_config(cfg.env, {"algo": cfg.algo, "total_env_steps": SHORT_LOOK_STEPS}, cpu=True)
+    look_s = estimate_seconds(look_cfg, obs_size, action_size, n, rates)
     return (f"note: no GPU here, this is a CPU run: {cfg.total_env_steps:,} env steps at {what} would take "
             f"about {fmt_duration(est)} on this machine (the updates' cost model: physics and compile excluded; "
             f"at num_envs=1 a hopper run took 2.4x it on the 2-core development CPU; the progress bar's ETA "
