@@ -219,3 +219,47 @@ def test_critic_entropy_false_takes_the_entropy_term_out_of_both_critic_targets(
             assert all(isinstance(a, float) and a == 0.0 for a in seen)   # a constant, not a tracer
     with pytest.raises(ConfigError, match="critic_entropy"):
         tiny_tdil(critic_entropy=False, algo="gail")
+
+
+def test_q_norm_scope_q_scales_the_q_term_only():
+    """q_norm_scope=loss (TD3+BC's form) scales the whole L_pi by c / mean|Q|; =q scales the Q term
+    alone, so alpha keeps its weight against the entropy when Q is large."""
+    from tdil_jax.agent import levers
+    from tdil_jax.agent.sac import SAC
+
+    sac = SAC(tiny_tdil(), 2, 2)
+    s = sac.init(jax.random.PRNGKey(0))
+    obs, key, w = jax.random.normal(jax.random.PRNGKey(2), (8, 2)), jax.random.PRNGKey(3), jnp.ones(8)
+    alpha, c = jnp.float32(0.7), jnp.float32(2.5)
+    logp, q, _ = sac.actor_terms(s.actor_params, s.critic_params, obs, key)
+    scale = c / jnp.mean(jnp.abs(q))
+    whole, _ = levers.actor_loss(sac, s.actor_params, s.critic_params, alpha, obs, key, w, q_norm=c)
+    q_only, _ = levers.actor_loss(sac, s.actor_params, s.critic_params, alpha, obs, key, w, q_norm=c, q_only=True)
+    np.testing.assert_allclose(whole, jnp.mean(alpha * logp - q) * scale, rtol=1e-5)
+    np.testing.assert_allclose(q_only, jnp.mean(alpha * logp - scale * q), rtol=1e-5)
+    assert abs(float(whole) - float(q_only)) > 1e-3
+    off, _ = levers.actor_loss(sac, s.actor_params, s.critic_params, alpha, obs, key, w, q_norm=jnp.float32(0.0),
+                               q_only=True)                                   # c = 0: the paper's loss
+    np.testing.assert_allclose(off, jnp.mean(alpha * logp - q), rtol=1e-5)
+    for kw in (dict(q_norm_scope="Q"), dict(q_norm_scope="q", algo="gail")):
+        with pytest.raises(ConfigError, match="q_norm_scope"):
+            tiny_tdil(**kw)
+
+
+def test_q_norm_scope_reaches_the_actor_step(point_demo_path, monkeypatch):
+    """The trainer hands q_norm_scope to step 4 (checked at trace time)."""
+    from tdil_jax.agent import levers
+
+    demo = demos.load(point_demo_path, 1, obs_size=2, action_size=2)
+    seen, real = [], levers.actor_alpha_step
+
+    def actor_alpha_step(*a, q_only=False, **kw):
+        seen.append(q_only)
+        return real(*a, q_only=q_only, **kw)
+
+    monkeypatch.setattr(levers, "actor_alpha_step", actor_alpha_step)
+    for scope in ("loss", "q"):
+        seen.clear()
+        tr = make_tdil_trainer(tiny_tdil(q_norm=2.5, q_norm_scope=scope), demo)
+        jax.eval_shape(tr.train_chunk, jax.eval_shape(tr.init, jax.random.PRNGKey(0)))
+        assert seen and all(s is (scope == "q") for s in seen)

@@ -3,7 +3,10 @@ tdil_jax/agent/sac.py stays plain SAC. Each lever is in the program only when it
 off, the step is the paper's bit for bit (tests/test_reference_streams.py).
 
   fixed_alpha      the authors' per-task temperature instead of the learned one
-  q_norm = c       L_pi scaled by c / mean|Q| (detached; TD3+BC's lambda, Fujimoto & Gu 2021)
+  q_norm = c       L_pi scaled by c / mean|Q| (detached; TD3+BC's lambda, Fujimoto & Gu 2021);
+                   q_norm_scope = q scales the Q term only, alpha log pi - c Q / mean|Q|: with the
+                   whole loss scaled, a Q that grows with alpha (the critic's -alpha log pi' term)
+                   all but cancels alpha out of L_pi, so the temperature step barely moves the entropy
   bc_in_actor      the BC loss inside the actor step (TD3+BC's form) instead of a step of its own
   q_start = N      a BC warm start: for the first N updates the actor's SAC loss (alpha log pi - Q)
                    is gated off and the temperature is frozen at its value (neither the alpha step
@@ -40,16 +43,19 @@ def temperature(sac_state: SACState, hp, fixed: bool):
 
 
 def actor_loss(sac: SAC, actor_params, critic_params, alpha, obs, key, weights, q_norm=None, bc=None,
-               gate=None, hold=None):
+               gate=None, hold=None, q_only=False):
     """L_pi on `obs`, each state weighted by `weights` (the actor filter's mask); `q_norm`
-    (> 0) rescales it by q_norm / mean|Q|; `gate` (0 or 1) multiplies it (q_start), and while it
+    (> 0) rescales it by q_norm / mean|Q| (`q_only`: its Q term alone); `gate` (0 or 1) multiplies it (q_start), and while it
     is 0, `hold` = (target entropy, weight w) adds w (H - target)^2 (q_start_entropy); `bc` =
     (expert obs, expert actions, weight) adds weight x the BC loss."""
     logp, q, (mean, log_std) = sac.actor_terms(actor_params, critic_params, obs, key)
-    loss = wmean(alpha * logp - q, weights)
-    if q_norm is not None:
+    if q_norm is None:
+        loss = wmean(alpha * logp - q, weights)
+    else:
         mean_abs_q = jax.lax.stop_gradient(wmean(jnp.abs(q), weights))
-        loss = loss * jnp.where(q_norm > 0, q_norm / jnp.maximum(mean_abs_q, 1e-6), 1.0)
+        scale = jnp.where(q_norm > 0, q_norm / jnp.maximum(mean_abs_q, 1e-6), 1.0)
+        loss = (wmean(alpha * logp - scale * q, weights) if q_only
+                else wmean(alpha * logp - q, weights) * scale)
     if gate is not None:
         loss = gate * loss
         if hold is not None:
@@ -67,14 +73,14 @@ def _where_tree(on, new, old):
 
 
 def actor_alpha_step(sac: SAC, s: SACState, obs, key, weights, alpha: Optional[jax.Array] = None,
-                     q_norm=None, bc=None, gate=None, hold=None):
+                     q_norm=None, bc=None, gate=None, hold=None, q_only=False):
     """SAC's actor step and temperature step with the levers: `alpha` (fixed) replaces exp(log
     alpha) in L_pi (log alpha is still stepped, unused); while `gate` is 0 the temperature and
     its optimiser keep their values, and so do the actor and its optimiser unless BC is inside
     the step or `hold`'s weight is > 0 (then the step is theirs alone)."""
     use_alpha = jnp.exp(s.log_alpha) if alpha is None else alpha
     new, loss, aux = sac.actor_step(s, lambda p, *a: actor_loss(sac, p, *a), s.critic_params, use_alpha, obs,
-                                    key, weights, q_norm, bc, gate, hold)
+                                    key, weights, q_norm, bc, gate, hold, q_only)
     new = sac.alpha_step(new, aux["logp"])
     if gate is not None:
         on = gate > 0

@@ -244,7 +244,7 @@ def make_tdil_trainer(cfg, demo, env=None) -> Trainer:
         bc_in_actor = (expert.obs, expert.action, hp["bc_weight"]) if tdil.use_bc and cfg.bc_in_actor else None
         sac_state, m_a = levers.actor_alpha_step(sac, sac_state, actor_obs, k_actor, keep, alpha=alpha,
                                                  q_norm=hp["q_norm"] if tdil.use_q_norm else None,
-                                                 bc=bc_in_actor, gate=gate,
+                                                 bc=bc_in_actor, gate=gate, q_only=cfg.q_norm_scope == "q",
                                                  hold=(sac.target_entropy, hp["q_start_entropy"]) if tdil.use_q_start_entropy else None)
         # 5-6. critic on agent batch, then on expert batch (lever: no entropy term in their target)
         alpha_y = alpha if cfg.critic_entropy else 0.0

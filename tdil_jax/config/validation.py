@@ -65,6 +65,8 @@ def validate(c) -> None:
     need(1 <= c.num_demos <= 3, "num_demos", "must be 1, 2 or 3")
     need(c.actor_filter > 0, "actor_filter", "must be > 0")
     need(c.q_norm >= 0, "q_norm", "must be >= 0 (0 = off; TD3+BC uses 2.5)")
+    need(c.q_norm_scope in ("loss", "q"), "q_norm_scope", "known: loss (the whole actor loss), q (the Q term only)")
+    need(c.q_norm_scope == "loss" or c.algo == "tdil", "q_norm_scope", "applies to TDIL's actor step (--algo tdil)")
     need(c.relative_reward >= 0, "relative_reward", "must be >= 0 (0: the raw sum; > 0: relative)")
     need(c.fixed_alpha == -1.0 or c.fixed_alpha > 0, "fixed_alpha", "must be > 0 (or -1: learned)")
     need(c.q_start >= 0, "q_start", "must be >= 0 gradient updates (0 = off)")
