@@ -1,0 +1,1 @@
+timeout -k 10 490 python3 -m tdil_jax.train --env hopper --seeds 3 --steps 300000 --set chunk_env_steps=12800 --set eval_every=25600 --set reward_path=split_bf16 --set relabel_every=50 --quiet --algo bc --time-limit 430 --out /tmp/gpu_runs/bc
