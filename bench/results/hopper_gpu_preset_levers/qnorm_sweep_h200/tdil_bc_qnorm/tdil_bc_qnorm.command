@@ -1,0 +1,1 @@
+timeout -k 10 490 python3 -m tdil_jax.train --env hopper --seeds 3 --steps 300000 --set chunk_env_steps=12800 --set eval_every=25600 --set reward_path=split_bf16 --set relabel_every=50 --quiet --algo tdil --variant tdil+bc --set q_start=10000 --set critic_layer_norm=true --set actor_states=expert --sweep q_norm=0.1,0.5,2.5 --time-limit 430 --out /tmp/gpu_runs/tdil_bc_qnorm
