@@ -24,6 +24,7 @@ import jax
 import numpy as np
 
 from tdil_jax.run import cli
+from tdil_jax.run.deadline import Deadline
 from tdil_jax.experts.ars import ARS, ARS_PRESETS, ARSConfig, act
 from tdil_jax.envs import env_kwargs, make_env
 from tdil_jax.expert import save_demo
@@ -118,7 +119,7 @@ def _wall_clock(run: Path, iteration: int) -> float:
 def _main(args, argv) -> int:
     if args.collect < 0:
         raise cli.UsageError("--collect must be >= 0")
-    deadline = cli.time_limit(args)
+    deadline = Deadline(cli.time_limit(args))   # counts this process, as training's does
     parent = Path(args.fork) if args.fork else None
     if args.resume:
         if args.set or args.out or parent:
@@ -173,18 +174,17 @@ def _main(args, argv) -> int:
     progress = Progress(cfg.iterations, desc=f"ars {cfg.env}", quiet=args.quiet)
     progress.update(it0)
     t0 = time.time()
-    row, longest_s, first = {}, 0.0, True
+    row = {}
     try:
         while int(state.iteration) < cfg.iterations:
-            t_it = time.time()
+            deadline.start()
             state, m = ars.step(state)
             it = int(state.iteration)
             row = {k: float(v) for k, v in jax.device_get(m).items()}
             if not np.all(np.isfinite(np.asarray(state.weights))):
                 raise FloatingPointError(f"ARS weights became non-finite at iteration {it}; lower "
                                          f"--set step_size (now {cfg.step_size}) and start again")
-            next_s = max(longest_s, 0.0 if first else time.time() - t_it)
-            out_of_time = deadline is not None and time.time() - t0 + next_s >= deadline
+            out_of_time = deadline.out_of_time()
             if it % cfg.eval_every == 0 or it == cfg.iterations or out_of_time:
                 state, e = ars.evaluate(state, jax.random.fold_in(k_eval, it))
                 row.update({k: float(v) for k, v in jax.device_get(e).items()})
@@ -194,9 +194,7 @@ def _main(args, argv) -> int:
             progress.update(it, ret=row["train/return"], **({"eval": row["eval/return"]} if "eval/return" in row else {}))
             if out_of_time:
                 break
-            if not first:   # the first iteration's time is mostly compiling
-                longest_s = max(longest_s, time.time() - t_it)
-            first = False
+            deadline.done()
     finally:
         progress.close()
         logger.close()

@@ -259,11 +259,12 @@ def test_time_limit_ends_within_the_limit(monkeypatch, tmp_path, point_demo_path
 
     from tdil_jax.config import algorithms
     from tdil_jax.io.checkpoint import Checkpointer
-    from tdil_jax.run import loop
+    from tdil_jax.run import deadline, loop
 
     clock = {"offset": 0.0}
-    monkeypatch.setattr(loop, "time", type("FakeTime", (), {
-        "time": staticmethod(lambda: real_time.time() + clock["offset"])}))
+    fake = type("FakeTime", (), {"time": staticmethod(lambda: real_time.time() + clock["offset"])})
+    monkeypatch.setattr(loop, "time", fake)
+    monkeypatch.setattr(deadline, "time", fake)
     real = algorithms.make_trainer
 
     def make(cfg, demo, env=None):

@@ -17,6 +17,7 @@ import jax
 import numpy as np
 
 from tdil_jax.io.logger import MetricsLogger, Progress
+from tdil_jax.run.deadline import Deadline
 from tdil_jax.run.metrics import BLIND_KEY, SUCCESS_KEY, eval_row
 from tdil_jax.io.plots import plot_curves
 from tdil_jax.run.rundir import RunDir
@@ -55,7 +56,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     "demo" line."""
     runs = one_run(trainer) if runs is None else runs
     cfg, out = runs.trainer.cfg, Path(out_dir)
-    t_process = t_start = time.time()  # the deadline counts this process; time_s the whole run
+    t_start, deadline = time.time(), Deadline(deadline_s)  # the deadline counts this process; time_s the whole run
     out.mkdir(parents=True, exist_ok=True)
     rd = RunDir(out)
     ckpts = rd.checkpoints(runs, resume)
@@ -70,12 +71,13 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
     steps = last_ckpt = int(runs.take(state.env_steps, 0))
     chunk0, evals_every = _chunks_done(cfg, steps), cfg.eval_every // cfg.chunk_env_steps
     total = cfg.warmup_iterations * cfg.num_envs + cfg.num_chunks * cfg.chunk_env_steps
-    logger, history, compile_s, longest_chunk_s = MetricsLogger(out, keep_until=start), [], 0.0, 0.0
+    logger, history, compile_s = MetricsLogger(out, keep_until=start), [], 0.0
     try:
         with Progress(total, quiet=quiet) as bar:
             bar.update(steps)
             for c in range(chunk0, cfg.num_chunks):
                 t0 = time.time()
+                deadline.start()
                 state, metrics = runs.train_chunk(state)
                 metrics = jax.device_get(metrics)
                 steps, grad_steps = (int(runs.take(x, 0)) for x in jax.device_get((state.env_steps, state.grad_steps)))
@@ -87,9 +89,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
                 if bad:
                     _write_rows(logger, steps, rows, runs)
                     raise FloatingPointError(_nonfinite_message(bad, c, steps, ckpts, runs))
-                next_s = max(longest_chunk_s, time.time() - t0 if c > chunk0 else 0.0)
-                last = c == cfg.num_chunks - 1 or (
-                    deadline_s is not None and time.time() - t_process + next_s > deadline_s)
+                last = c == cfg.num_chunks - 1 or deadline.out_of_time()
                 shown = progress
                 if (c + 1) % evals_every == 0 or last or c == chunk0:
                     for i, (row, ev) in enumerate(zip(rows, runs.evaluations(state, steps))):
@@ -105,8 +105,7 @@ def run(trainer, out_dir: str | Path, *, runs: Optional[Runs] = None, resume: bo
                 bar.update(steps, **{label: float(np.mean([r[k] for r in rows])) for label, k in shown if k in rows[0]})
                 if last:
                     break
-                if c > chunk0:   # the first chunk's time is mostly compiling
-                    longest_chunk_s = max(longest_chunk_s, time.time() - t0)
+                deadline.done()
     finally:
         logger.close()
         ckpts.close()
