@@ -153,12 +153,10 @@ class Config:
                               ("tdil",))
     expert_critic_step: bool = _f(True, "second critic step on the expert batch (docs/DESIGN.md §7)", static=True)
     # levers beyond the paper (issue 28; each off by default, so a run is the paper's)
-    q_norm: float = _hp(0.0, "c > 0: the actor loss is scaled by c / mean|Q| (detached; TD3+BC's "
-                        "lambda) so the BC step is not swamped by Q's scale; 0: off (the paper)", ("tdil",),
-                        switch=True)
-    q_norm_scope: str = _f("loss", "what q_norm's c / mean|Q| scales: loss (the whole actor loss, "
-                           "alpha log pi - Q, TD3+BC's form) | q (the Q term only, alpha log pi - c Q / mean|Q|: "
-                           "alpha keeps its units when Q grows with it)", static=True)
+    q_norm: float = _hp(0.0, "c > 0: the actor loss scaled by c / mean|Q| (detached; TD3+BC's lambda) so BC "
+                        "is not swamped by Q's scale; 0: off (the paper)", ("tdil",), switch=True)
+    q_norm_scope: str = _f("loss", "what q_norm scales: loss (all of alpha log pi - Q, TD3+BC's form) | q (the "
+                           "Q term only: alpha keeps its units when Q grows with it)", static=True)
     relative_reward: float = _hp(0.0, "> 0 (e.g. 1): R_TDIL is divided by the expert batch's mean R_TDIL "
                                  "(detached), the paper's relative reward as SAC's reward, so Q is "
                                  "O(1/(1-gamma)); 0: the raw sum (the paper)", ("tdil",), switch=True)
