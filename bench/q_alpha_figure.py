@@ -12,18 +12,21 @@ draws Q / α against env steps per run, the table prints it with R_TDIL / (1 - �
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tdil_jax.run.rundir import RunDir  # noqa: E402
 
 
 def rows_of(run: Path) -> list[dict]:
     """The training rows (those that carry α and Q) of a run's metrics.jsonl."""
-    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
-    return [r for r in rows if "alpha" in r and "q" in r]
+    return [r for r in RunDir(run).metrics() if "alpha" in r and "q" in r]
 
 
 def gamma_of(run: Path) -> float:
-    return float(json.loads((run / "config.json").read_text())["config"]["gamma"])
+    return float(RunDir(run).config(state=False).gamma)
 
 
 def table(named: dict[str, Path], every: int) -> str:
